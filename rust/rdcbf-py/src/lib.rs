@@ -1,0 +1,13 @@
+//! Python binding of the `rdcbf` core, imported as `safe_env._rdcbf`.
+//!
+//! numpy in, numpy out. Inputs are copied while the GIL is held, the computation runs with the
+//! GIL released, and core errors become named Python exceptions.
+
+use pyo3::prelude::*;
+
+/// The native module `safe_env._rdcbf`.
+#[pymodule]
+fn _rdcbf(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    Ok(())
+}
