@@ -8,6 +8,8 @@
 
 pub mod error;
 pub mod geometry;
+pub mod kinematics;
 pub mod math;
+pub mod observer;
 
 pub use error::{RdcbfError, Result};
