@@ -173,6 +173,10 @@ fn error_stays_inside_the_bound_over_gains_and_periods() {
 #[test]
 fn a_much_smaller_gain_breaks_the_bound_of_the_chosen_gain() {
     let o = run(1.0, 10.0, 0.01, 20.0, Update::Exact);
+    println!(
+        "alpha 1 against the alpha 10 bound: |e| / (B + S) {:.3}",
+        o.worst_ratio
+    );
     assert!(o.worst_ratio > 1.5, "ratio {}", o.worst_ratio);
 }
 
@@ -180,11 +184,19 @@ fn a_much_smaller_gain_breaks_the_bound_of_the_chosen_gain() {
 fn forward_euler_at_alpha_dt_above_two_diverges_where_the_exact_update_holds() {
     let (alpha, dt) = (250.0, 0.01); // alpha dt = 2.5
     let euler = run(alpha, alpha, dt, 2.0, Update::ForwardEulerOnZ);
+    println!(
+        "forward Euler, alpha dt 2.5, 2 s: |e| / (B + S) {:.3e}",
+        euler.worst_ratio
+    );
     assert!(euler.worst_ratio > 1e3, "ratio {}", euler.worst_ratio);
     let exact = run(alpha, alpha, dt, 2.0, Update::Exact);
     assert!(exact.worst_ratio <= 1.0, "ratio {}", exact.worst_ratio);
     // Below alpha dt = 2 forward Euler is stable and close to the exact update.
     let stable = run(10.0, 10.0, 0.01, 20.0, Update::ForwardEulerOnZ);
+    println!(
+        "forward Euler, alpha dt 0.1: |e| / (B + S) {:.3}",
+        stable.worst_ratio
+    );
     assert!(stable.worst_ratio <= 1.05, "ratio {}", stable.worst_ratio);
 }
 
