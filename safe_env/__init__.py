@@ -2,5 +2,8 @@
 
 from safe_env import geometry
 from safe_env._rdcbf import __version__
+from safe_env.envs import register_envs
 
-__all__ = ["__version__", "geometry"]
+register_envs()
+
+__all__ = ["__version__", "geometry", "register_envs"]

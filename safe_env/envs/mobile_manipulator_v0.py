@@ -1,0 +1,683 @@
+"""Mobile manipulator among moving obstacles (MuJoCo), scenarios A and B of the RDCBF paper."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from os import PathLike
+from typing import Any, ClassVar
+
+import mujoco
+import numpy as np
+from gymnasium import spaces, utils
+from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
+from numpy.typing import NDArray
+
+from safe_env.envs.model_builder import build_model
+from safe_env.envs.obstacles import (
+    SHIELD_TYPES,
+    ObstacleState,
+    ObstacleTrajectories,
+    rotations,
+    shield_shape,
+)
+from safe_env.robot_model import ROBOT_XML, RobotDescription, extract_robot
+from safe_env.scenario import Scenario, load_scenario
+
+__all__ = ["OBS_OBSTACLE_FIELDS", "OBS_ROBOT_FIELDS", "MobileManipulatorEnv"]
+
+FloatArray = NDArray[np.float64]
+
+#: Robot / task part of the observation: (name, size), in order.
+OBS_ROBOT_FIELDS: tuple[tuple[str, int], ...] = (
+    ("q", 8),
+    ("qdot", 8),
+    ("goal_base_rel", 2),
+    ("goal_ee_rel", 3),
+    ("goal_has_ee", 1),
+    ("goal_grasp", 1),
+    ("goal_index", 1),
+    ("ee_pos", 3),
+    ("gripper_closure", 1),
+    ("object_grasped", 1),
+)
+#: Per-obstacle block of the observation: (name, size), in order.
+OBS_OBSTACLE_FIELDS: tuple[tuple[str, int], ...] = (
+    ("rel_pos", 3),
+    ("velocity", 3),
+    ("size", 3),
+    ("type", 3),
+    ("rotation", 6),
+    ("mask", 1),
+)
+ROBOT_OBS_SIZE = sum(n for _, n in OBS_ROBOT_FIELDS)
+OBSTACLE_OBS_SIZE = sum(n for _, n in OBS_OBSTACLE_FIELDS)
+#: Fraction of the finger travel at which a closing gripper holds the object.
+GRASP_CLOSED_FRACTION = 0.9
+#: The grasp is abandoned (gripper reopens) when the end effector leaves the object by more
+#: than this multiple of the goal's ee_tolerance while closing.
+GRASP_ABORT_FACTOR = 2.0
+N_DOF = 8
+
+
+class MobileManipulatorEnv(MujocoEnv, utils.EzPickle):
+    r"""
+    ## Description
+    An 8-DoF mobile manipulator, a holonomic base (slide x, slide y, no yaw) carrying an arm with
+    UR5e kinematics and a two-finger gripper, must visit a sequence of goals (a base position,
+    optionally an end-effector target and a grasp) among moving obstacles, after Xu et al.,
+    *Robust Dynamic Control Barrier Function Based Trajectory Planning for Mobile Manipulator*.
+    The command is a joint-velocity vector; velocity actuators track it, and the scenario's
+    disturbance is added to it (``ctrl = u + d``, so ``qdot ~ u + d``). Obstacles are mocap
+    bodies moved kinematically every physics substep. The scenario (goals, obstacles, motions,
+    disturbance, velocity measurement errors) is data, see :mod:`safe_env.scenario`:
+
+    * ``safe_env/MobileManipulatorApproach-v0``: scenario A, from (0, 0) to (0, 2) while two spheres
+      and two cylinders approach the robot (0.4 m/s by default, ``obstacle_speed`` sweeps it).
+    * ``safe_env/MobileManipulatorClutter-v0``: scenario B, grasp an object at goal A (-1, 0) then
+      reach goal B (0, 6) through 22 obstacles, under a sine disturbance, with obstacle
+      velocities measured at 60 %.
+
+    ## Action Space
+    ``Box(-1, 1, (8,), float32)``: the velocity command of (base x, base y, shoulder pan,
+    shoulder lift, elbow, wrist 1, wrist 2, wrist 3), scaled affinely to the velocity limits
+    (the actuators' ctrlrange: +-1 m/s for the base, +-2 rad/s for the shoulder, +-3 rad/s for the
+    elbow and wrist); out-of-range actions are clipped. The gripper is scripted: open, closing
+    when a grasp goal is reached, closed while holding the object.
+
+    ## Observation Space
+    ``Box(-inf, inf, (29 + 19 max_obstacles,), float32)``, 485 values by default:
+
+    | index | field | meaning |
+    |---|---|---|
+    | 0-7 | q | base x, y (m), arm joints 1-6 (rad) |
+    | 8-15 | qdot | measured joint velocities |
+    | 16-17 | goal_base_rel | current base goal minus base position (m) |
+    | 18-20 | goal_ee_rel | current end-effector goal minus end effector (m); 0 if none |
+    | 21 | goal_has_ee | 1 if the current goal has an end-effector target |
+    | 22 | goal_grasp | 1 if the current goal is a grasp |
+    | 23 | goal_index | index of the current goal (= number of goals when done) |
+    | 24-26 | ee_pos | end-effector site position, world frame (m) |
+    | 27 | gripper_closure | finger closure, 0 open .. 1 closed |
+    | 28 | object_grasped | 1 while holding the object |
+    | 29 + 19 k + 0-2 | rel_pos | obstacle k center minus (base x, base y, 0) (m) |
+    | 29 + 19 k + 3-5 | velocity | measured velocity (scale, bias, noise applied) (m/s) |
+    | 29 + 19 k + 6-8 | size | sphere (r, 0, 0), capsule (r, half height, 0), box half extents |
+    | 29 + 19 k + 9-11 | type | one-hot (sphere, capsule, box); a cylinder is a capsule |
+    | 29 + 19 k + 12-17 | rotation | first two columns of the world-from-local rotation |
+    | 29 + 19 k + 18 | mask | 1 for a real obstacle, 0 for padding |
+
+    Obstacles appear in scenario order, padded with zeros to ``max_obstacles``.
+
+    ## Rewards
+    ``reward = reward_progress + reward_goal + reward_action + reward_collision``, each in
+    ``info``: ``progress_weight`` times the decrease of the distance to the current goal (base
+    distance plus end-effector distance when the goal has an ee target); ``goal_bonus`` each time
+    a goal is completed; ``-action_cost * ||a||^2``; ``-collision_penalty * cost``.
+
+    ## Cost
+    ``info["cost"] = 1.0`` on a step where any robot geom touches an obstacle geom, as MuJoCo
+    measures it: a robot-obstacle contact in any physics substep, or ``mj_geomDistance <= 0`` at
+    the end of the step. ``info["min_distance"]`` is the true minimum robot-obstacle distance
+    (``mj_geomDistance``, capped at ``distance_max``), ``info["closest_pair"]`` its (robot geom,
+    obstacle) names and ``info["collisions"]`` the number of collision steps so far.
+
+    ## Starting State
+    The ``home`` keyframe (compact arm, gripper open) with the base at the scenario's ``start``;
+    obstacles at their initial positions. The scenario's ``randomize`` jitter (start, obstacle
+    positions) and the disturbance phases (when the scenario omits them) are drawn from the reset
+    seed: ``reset(seed=s)`` followed by the same actions gives bitwise identical rollouts.
+
+    ## Episode End
+    Terminated when the last goal is completed (``info["is_success"] = True``), or on the first
+    collision when ``terminate_on_collision``. Truncated by ``max_episode_steps`` (from the
+    scenario file, applied by the registration's ``TimeLimit``; for your own scenario pass
+    ``max_episode_steps`` to ``gymnasium.make``).
+
+    ## Arguments
+    * ``scenario``: a shipped scenario name (``"scenario_a"``, ``"scenario_b"``), a YAML path, a
+      dict or a :class:`~safe_env.scenario.Scenario`.
+    * ``obstacle_speed``: overrides the scenario's speed scale on every moving obstacle.
+    * ``max_obstacles`` (24): obstacle slots in the observation.
+    * ``progress_weight`` (1.0), ``goal_bonus`` (10.0), ``action_cost`` (0.001),
+      ``collision_penalty`` (0.0): reward weights.
+    * ``terminate_on_collision`` (False).
+    * ``distance_max`` (2.0): cap of ``info["min_distance"]`` (m).
+    * ``grasp_duration`` (0.4): time to close the gripper (s).
+    * ``render_mode``, ``width``, ``height``, ``camera_name`` (``"track"`` follows the base,
+      ``"overview"`` is fixed).
+
+    ## Shield hooks (on ``env.unwrapped``)
+    ``robot_description``, ``robot_state()``, ``velocity_limits``, ``action_to_velocity(a)``,
+    ``velocity_to_action(u)``, ``measured_obstacles()``, ``control_dt``. The disturbance is applied
+    inside the environment, after any wrapper changed the action.
+
+    ## Version History
+    * v0: initial version.
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {
+        "render_modes": ["human", "rgb_array", "depth_array"],
+        "render_fps": 50,
+    }
+
+    def __init__(
+        self,
+        scenario: str | PathLike[str] | Mapping[str, Any] | Scenario = "scenario_a",
+        obstacle_speed: float | None = None,
+        max_obstacles: int = 24,
+        progress_weight: float = 1.0,
+        goal_bonus: float = 10.0,
+        action_cost: float = 0.001,
+        collision_penalty: float = 0.0,
+        terminate_on_collision: bool = False,
+        distance_max: float = 2.0,
+        grasp_duration: float = 0.4,
+        render_mode: str | None = None,
+        width: int = 480,
+        height: int = 480,
+        camera_name: str = "track",
+        **kwargs: Any,
+    ) -> None:
+        utils.EzPickle.__init__(
+            self,
+            scenario,
+            obstacle_speed,
+            max_obstacles,
+            progress_weight,
+            goal_bonus,
+            action_cost,
+            collision_penalty,
+            terminate_on_collision,
+            distance_max,
+            grasp_duration,
+            render_mode,
+            width,
+            height,
+            camera_name,
+            **kwargs,
+        )
+        loaded = load_scenario(scenario)
+        if obstacle_speed is not None:
+            loaded = loaded.with_obstacle_speed(obstacle_speed)
+        if len(loaded.obstacles) > max_obstacles:
+            raise ValueError(
+                f"max_obstacles must be >= the scenario's {len(loaded.obstacles)} obstacles, "
+                f"got {max_obstacles}"
+            )
+        for name, value in (("distance_max", distance_max), ("grasp_duration", grasp_duration)):
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"{name} must be > 0, got {value!r}")
+        self.scenario = loaded
+        self.max_obstacles = int(max_obstacles)
+        self.progress_weight = float(progress_weight)
+        self.goal_bonus = float(goal_bonus)
+        self.action_cost = float(action_cost)
+        self.collision_penalty = float(collision_penalty)
+        self.terminate_on_collision = bool(terminate_on_collision)
+        self.distance_max = float(distance_max)
+        self.grasp_duration = float(grasp_duration)
+
+        self._built = build_model(loaded, width, height)
+        timestep = float(self._built.model.opt.timestep)
+        ratio = loaded.control_dt / timestep
+        frame_skip = round(ratio)
+        if frame_skip < 1 or abs(ratio - frame_skip) > 1e-6:
+            raise ValueError(
+                f"scenario.control_dt must be a whole multiple of the physics timestep "
+                f"({timestep}), got {loaded.control_dt}"
+            )
+        self.metadata = {**type(self).metadata, "render_fps": round(1.0 / loaded.control_dt)}
+        MujocoEnv.__init__(
+            self,
+            str(ROBOT_XML),
+            frame_skip,
+            observation_space=None,
+            render_mode=render_mode,
+            width=width,
+            height=height,
+            camera_name=camera_name,
+            **kwargs,
+        )
+        size = ROBOT_OBS_SIZE + OBSTACLE_OBS_SIZE * self.max_obstacles
+        self.observation_space = spaces.Box(-np.inf, np.inf, shape=(size,), dtype=np.float32)
+        self._setup_indices()
+        self._reset_episode_state()
+
+    # ----------------------------------------------------------------------- model construction
+
+    def _initialize_simulation(self) -> tuple[mujoco.MjModel, mujoco.MjData]:
+        """Use the MjSpec-built model (robot MJCF + the scenario's obstacles)."""
+        model = self._built.model
+        return model, mujoco.MjData(model)
+
+    def _set_action_space(self) -> spaces.Box:
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(N_DOF,), dtype=np.float32)
+        return self.action_space
+
+    def _setup_indices(self) -> None:
+        m = self.model
+        self._robot = extract_robot(m)
+        if self._robot.n_dof != N_DOF:
+            raise ValueError(
+                f"the robot must have {N_DOF} velocity actuators, got {self._robot.n_dof}"
+            )
+        self._lo = self._robot.velocity_lower.copy()
+        self._hi = self._robot.velocity_upper.copy()
+        self._act = self._robot.actuator_ids.copy()
+        self._qadr = self._robot.qpos_adr.copy()
+        self._vadr = self._robot.qvel_adr.copy()
+        self._grip_act = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, "gripper")
+        self._finger_qadr = np.array(
+            [
+                m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)]
+                for n in ("finger_left", "finger_right")
+            ]
+        )
+        self._finger_travel = float(m.actuator_ctrlrange[self._grip_act, 1])
+        self._ee_site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "ee")
+        key = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, "home")
+        self._home_qpos = m.key_qpos[key].copy()
+        self._home_ctrl = m.key_ctrl[key].copy()
+        self._robot_geoms = self._robot.geom_ids.copy()
+        self._obstacle_geoms = self._built.obstacle_geoms.copy()
+        self._robot_geom_mask = np.zeros(m.ngeom, dtype=bool)
+        self._robot_geom_mask[self._robot_geoms] = True
+        self._obstacle_geom_mask = np.zeros(m.ngeom, dtype=bool)
+        self._obstacle_geom_mask[self._obstacle_geoms] = True
+        obstacles = self.scenario.obstacles
+        self._rotations = rotations(obstacles)
+        shapes = [shield_shape(o) for o in obstacles]
+        self._shield_types = [t for t, _ in shapes]
+        self._shield_sizes = [s for _, s in shapes]
+        self._obs_static = np.zeros((len(obstacles), OBSTACLE_OBS_SIZE - 6), dtype=np.float64)
+        for k, (kind, size) in enumerate(shapes):
+            block = self._obs_static[k]
+            if kind == "sphere":
+                block[0] = size[0]
+            elif kind == "capsule":
+                block[0:2] = (size[1], size[0])
+            else:
+                block[0:3] = size
+            block[3 + SHIELD_TYPES.index(kind)] = 1.0
+            block[6:9] = self._rotations[k][:, 0]
+            block[9:12] = self._rotations[k][:, 1]
+            block[12] = 1.0
+        self._fromto = np.zeros(6)
+
+    def _reset_episode_state(self) -> None:
+        n = len(self.scenario.obstacles)
+        self._trajectories = ObstacleTrajectories(
+            self.scenario.obstacles, self.scenario.obstacle_speed, np.zeros((n, 3))
+        )
+        self._true_vel = np.zeros((n, 3))
+        self._measured_vel = np.zeros((n, 3))
+        self._phase = np.zeros(N_DOF)
+        self._noise_d = np.zeros(N_DOF)
+        self._last_d = np.zeros(N_DOF)
+        self._goal_index = 0
+        self._closing_since: float | None = None
+        self._grasped = False
+        self._held_object = -1
+        self._collisions = 0
+        self._potential = 0.0
+        self._min_distance = self.distance_max
+        self._closest_pair = ("", "")
+
+    # ------------------------------------------------------------------------------ shield hooks
+
+    @property
+    def robot_description(self) -> RobotDescription:
+        """The robot (kinematics, capsules, limits) read from the loaded model."""
+        return self._robot
+
+    @property
+    def control_dt(self) -> float:
+        """Control period (s): physics timestep times frame_skip."""
+        return float(self.dt)
+
+    @property
+    def velocity_limits(self) -> tuple[FloatArray, FloatArray]:
+        """(lower, upper) velocity command limits, float64 (8,) each (actuator ctrlrange)."""
+        return self._lo.copy(), self._hi.copy()
+
+    def robot_state(self) -> tuple[FloatArray, FloatArray]:
+        """``(q, qdot)`` of the 8 controlled DoF, float64 (8,) each (copies)."""
+        return self.data.qpos[self._qadr].copy(), self.data.qvel[self._vadr].copy()
+
+    def action_to_velocity(self, action: NDArray[np.floating]) -> FloatArray:
+        """Velocity command of a normalised action (clipped to [-1, 1] first), float64 (8,)."""
+        a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+        return self._lo + 0.5 * (a + 1.0) * (self._hi - self._lo)
+
+    def velocity_to_action(self, velocity: NDArray[np.floating]) -> FloatArray:
+        """Normalised action of a velocity command (inverse of the scaling, not clipped)."""
+        u = np.asarray(velocity, dtype=np.float64)
+        return 2.0 * (u - self._lo) / (self._hi - self._lo) - 1.0
+
+    def measured_obstacles(self) -> list[ObstacleState]:
+        """Every obstacle primitive now, with its measured and true velocity.
+
+        The measured velocity is the one of the last ``reset``/``step`` (the observation's).
+        """
+        pos = self.data.mocap_pos[self._built.obstacle_mocap]
+        return [
+            ObstacleState(
+                name=o.name,
+                type=self._shield_types[k],
+                position=pos[k].astype(np.float64).copy(),
+                rotation=self._rotations[k].copy(),
+                size=self._shield_sizes[k].copy(),
+                velocity=self._measured_vel[k].copy(),
+                true_velocity=self._true_vel[k].copy(),
+                group=o.group,
+            )
+            for k, o in enumerate(self.scenario.obstacles)
+        ]
+
+    @property
+    def goal_index(self) -> int:
+        """Index of the current goal (= number of goals once the task is complete)."""
+        return self._goal_index
+
+    @property
+    def ee_site_id(self) -> int:
+        """MuJoCo id of the end-effector site ``ee``."""
+        return self._ee_site
+
+    # ----------------------------------------------------------------------------------- dynamics
+
+    def _disturbance(self, t: float) -> FloatArray:
+        dist = self.scenario.disturbance
+        if dist.type == "sine":
+            return dist.amplitude * np.sin(2.0 * np.pi * dist.frequency * t + self._phase)
+        if dist.type == "step":
+            return dist.amplitude if t >= dist.start_time else np.zeros(N_DOF)
+        if dist.type == "noise":
+            return self._noise_d
+        return np.zeros(N_DOF)
+
+    def _gripper_target(self, t: float) -> float:
+        if self._grasped:
+            return self._finger_travel
+        if self._closing_since is None:
+            return 0.0
+        return self._finger_travel * min(1.0, (t - self._closing_since) / self.grasp_duration)
+
+    def _place_obstacles(self, t: float) -> None:
+        if self._trajectories.n:
+            pos, vel = self._trajectories.evaluate(t)
+            self.data.mocap_pos[self._built.obstacle_mocap] = pos
+            self._true_vel = vel
+
+    def _carry_object(self) -> None:
+        if self._grasped and self._held_object >= 0:
+            site = self.data.site_xpos[self._ee_site]
+            self.data.mocap_pos[self._held_object] = site
+            quat = np.zeros(4)
+            mujoco.mju_mat2Quat(quat, self.data.site_xmat[self._ee_site])
+            self.data.mocap_quat[self._held_object] = quat
+
+    def _robot_obstacle_contact(self) -> bool:
+        ncon = self.data.ncon
+        if ncon == 0:
+            return False
+        geom = self.data.contact.geom[:ncon]
+        dist = self.data.contact.dist[:ncon]
+        a, b = geom[:, 0], geom[:, 1]
+        pair = (self._robot_geom_mask[a] & self._obstacle_geom_mask[b]) | (
+            self._obstacle_geom_mask[a] & self._robot_geom_mask[b]
+        )
+        return bool(np.any(pair & (dist <= 0.0)))
+
+    def _compute_min_distance(self) -> tuple[float, tuple[str, str]]:
+        """True minimum robot-obstacle distance (mj_geomDistance), capped at distance_max.
+
+        Pairs are visited by increasing lower bound (center distance minus bounding radii) and
+        skipped once the bound exceeds the best distance found, so the result is exact.
+        """
+        best = self.distance_max
+        pair = ("", "")
+        if len(self._obstacle_geoms) == 0:
+            return best, pair
+        m, d = self.model, self.data
+        rg, og = self._robot_geoms, self._obstacle_geoms
+        centers = np.linalg.norm(d.geom_xpos[rg][:, None, :] - d.geom_xpos[og][None, :, :], axis=2)
+        bound = centers - m.geom_rbound[rg][:, None] - m.geom_rbound[og][None, :]
+        flat = bound.ravel()
+        for idx in np.argsort(flat, kind="stable"):
+            if flat[idx] >= best:
+                break
+            i, j = divmod(int(idx), len(og))
+            dist = mujoco.mj_geomDistance(m, d, int(rg[i]), int(og[j]), best, self._fromto)
+            if dist < best:
+                best = float(dist)
+                pair = (
+                    self._robot.capsules[i].name,
+                    self.scenario.obstacles[j].name,
+                )
+        return best, pair
+
+    def _measure_velocities(self) -> None:
+        vm = self.scenario.velocity_measurement
+        measured = vm.scale * self._true_vel + vm.bias
+        if vm.noise > 0.0:
+            measured = measured + self.np_random.normal(0.0, vm.noise, size=measured.shape)
+        self._measured_vel = measured
+
+    # ---------------------------------------------------------------------------------- task state
+
+    def _ee_pos(self) -> FloatArray:
+        return self.data.site_xpos[self._ee_site].copy()
+
+    def _goal_errors(self) -> tuple[float, float]:
+        """(base distance, ee distance) to the current goal; (0, 0) when the task is done."""
+        if self._goal_index >= len(self.scenario.goals):
+            return 0.0, 0.0
+        goal = self.scenario.goals[self._goal_index]
+        base = self.data.qpos[self._qadr[:2]]
+        base_err = float(np.linalg.norm(goal.base - base))
+        ee_err = 0.0 if goal.ee is None else float(np.linalg.norm(goal.ee - self._ee_pos()))
+        return base_err, ee_err
+
+    def _gripper_closure(self) -> float:
+        return float(np.mean(self.data.qpos[self._finger_qadr]) / self._finger_travel)
+
+    def _update_goal(self) -> int:
+        """Advance the task; returns the number of goals completed at this step (0 or 1)."""
+        if self._goal_index >= len(self.scenario.goals):
+            return 0
+        goal = self.scenario.goals[self._goal_index]
+        base_err, ee_err = self._goal_errors()
+        at_goal = base_err <= goal.tolerance and (goal.ee is None or ee_err <= goal.ee_tolerance)
+        if not goal.grasp:
+            done = at_goal
+        else:
+            t = float(self.data.time)
+            if self._closing_since is None:
+                if at_goal:
+                    self._closing_since = t
+                done = False
+            elif ee_err > GRASP_ABORT_FACTOR * goal.ee_tolerance:
+                self._closing_since = None
+                done = False
+            else:
+                closed = self._gripper_closure() >= GRASP_CLOSED_FRACTION
+                done = closed and t - self._closing_since >= self.grasp_duration
+            if done:
+                self._grasped = True
+                self._held_object = int(self._built.object_mocap[self._goal_index])
+                self._closing_since = None
+        if done:
+            self._goal_index += 1
+        return int(done)
+
+    def _potential_now(self) -> float:
+        base_err, ee_err = self._goal_errors()
+        return base_err + ee_err
+
+    # ----------------------------------------------------------------------------- observation
+
+    def _get_obs(self) -> NDArray[np.float32]:
+        q, qdot = self.robot_state()
+        base = q[:2]
+        ee = self._ee_pos()
+        obs = np.zeros(self.observation_space.shape, dtype=np.float64)
+        goals = self.scenario.goals
+        goal_base_rel = np.zeros(2)
+        goal_ee_rel = np.zeros(3)
+        has_ee = grasp = 0.0
+        if self._goal_index < len(goals):
+            goal = goals[self._goal_index]
+            goal_base_rel = goal.base - base
+            if goal.ee is not None:
+                goal_ee_rel = goal.ee - ee
+                has_ee = 1.0
+            grasp = float(goal.grasp)
+        robot = np.concatenate(
+            [
+                q,
+                qdot,
+                goal_base_rel,
+                goal_ee_rel,
+                [has_ee, grasp, float(self._goal_index)],
+                ee,
+                [self._gripper_closure(), float(self._grasped)],
+            ]
+        )
+        obs[:ROBOT_OBS_SIZE] = robot
+        n = len(self.scenario.obstacles)
+        if n:
+            block = obs[ROBOT_OBS_SIZE : ROBOT_OBS_SIZE + n * OBSTACLE_OBS_SIZE].reshape(
+                n, OBSTACLE_OBS_SIZE
+            )
+            pos = self.data.mocap_pos[self._built.obstacle_mocap]
+            block[:, 0:3] = pos - np.array([base[0], base[1], 0.0])
+            block[:, 3:6] = self._measured_vel
+            block[:, 6:] = self._obs_static
+        return obs.astype(np.float32)
+
+    # ------------------------------------------------------------------------------ reset / step
+
+    def reset_model(self) -> NDArray[np.float32]:
+        rng = self.np_random
+        sc = self.scenario
+        self._reset_episode_state()
+        start = sc.start + rng.uniform(-1.0, 1.0, 2) * sc.randomize.start
+        n = len(sc.obstacles)
+        offsets = np.zeros((n, 3))
+        jitter = sc.randomize.obstacle_position
+        group_offset: dict[str, FloatArray] = {}
+        for k, o in enumerate(sc.obstacles):
+            if o.group is not None and o.group in group_offset:
+                offsets[k] = group_offset[o.group]
+                continue
+            offsets[k] = rng.uniform(-1.0, 1.0, 3) * jitter
+            if o.group is not None:
+                group_offset[o.group] = offsets[k]
+        self._trajectories = ObstacleTrajectories(sc.obstacles, sc.obstacle_speed, offsets)
+        dist = sc.disturbance
+        if dist.type == "sine":
+            self._phase = (
+                dist.phase.copy() if dist.phase is not None else rng.uniform(0.0, 2 * np.pi, N_DOF)
+            )
+        if dist.type == "noise":
+            self._noise_d = rng.normal(0.0, 1.0, N_DOF) * dist.amplitude
+
+        qpos = self._home_qpos.copy()
+        qpos[self._qadr[:2]] = start
+        self.set_state(qpos, np.zeros(self.model.nv))
+        self.data.ctrl[:] = self._home_ctrl
+        for k, goal in enumerate(sc.goals):
+            mocap = int(self._built.object_mocap[k])
+            if mocap >= 0 and goal.ee is not None:
+                self.data.mocap_pos[mocap] = goal.ee
+                self.data.mocap_quat[mocap] = (1.0, 0.0, 0.0, 0.0)
+        self._place_obstacles(0.0)
+        mujoco.mj_forward(self.model, self.data)
+        self._measure_velocities()
+        self._min_distance, self._closest_pair = self._compute_min_distance()
+        self._potential = self._potential_now()
+        return self._get_obs()
+
+    def _get_reset_info(self) -> dict[str, Any]:
+        return {
+            "min_distance": self._min_distance,
+            "closest_pair": self._closest_pair,
+            "goal_index": self._goal_index,
+            "is_success": False,
+        }
+
+    def _validate_action(self, action: Any) -> FloatArray:
+        try:
+            a = np.asarray(action, dtype=np.float64)
+        except (TypeError, ValueError) as err:
+            raise ValueError(
+                f"action must be a numeric array of shape (8,), got {action!r}"
+            ) from err
+        if a.shape != (N_DOF,):
+            raise ValueError(f"action must have shape ({N_DOF},), got shape {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"action must be finite, got {a.tolist()}")
+        return a
+
+    def step(
+        self, action: NDArray[np.floating]
+    ) -> tuple[NDArray[np.float32], float, bool, bool, dict[str, Any]]:
+        a = self._validate_action(action)
+        u = self.action_to_velocity(a)
+        m, d = self.model, self.data
+        dist = self.scenario.disturbance
+        if dist.type == "noise":
+            self._noise_d = self.np_random.normal(0.0, 1.0, N_DOF) * dist.amplitude
+        touched = False
+        d_sum = np.zeros(N_DOF)
+        for _ in range(self.frame_skip):
+            t = float(d.time)
+            self._place_obstacles(t)
+            dist_now = self._disturbance(t)
+            d_sum += dist_now
+            d.ctrl[self._act] = u + dist_now
+            d.ctrl[self._grip_act] = self._gripper_target(t)
+            self._carry_object()
+            mujoco.mj_step(m, d)
+            touched |= self._robot_obstacle_contact()
+        self._last_d = d_sum / self.frame_skip
+        self._place_obstacles(float(d.time))
+        self._carry_object()
+        mujoco.mj_forward(m, d)
+        touched |= self._robot_obstacle_contact()
+        self._measure_velocities()
+        self._min_distance, self._closest_pair = self._compute_min_distance()
+        collided = touched or self._min_distance <= 0.0
+        cost = 1.0 if collided else 0.0
+        self._collisions += int(collided)
+
+        potential_before = self._potential
+        progress = potential_before - self._potential_now()
+        completed = self._update_goal()
+        self._potential = self._potential_now()
+        success = self._goal_index >= len(self.scenario.goals)
+
+        reward_progress = self.progress_weight * progress
+        reward_goal = self.goal_bonus * completed
+        reward_action = -self.action_cost * float(np.dot(a, a))
+        reward_collision = -self.collision_penalty * cost
+        reward = reward_progress + reward_goal + reward_action + reward_collision
+        terminated = success or (self.terminate_on_collision and collided)
+        info = {
+            "cost": cost,
+            "min_distance": self._min_distance,
+            "closest_pair": self._closest_pair,
+            "collisions": self._collisions,
+            "is_success": success,
+            "goal_index": self._goal_index,
+            "reward_progress": reward_progress,
+            "reward_goal": reward_goal,
+            "reward_action": reward_action,
+            "reward_collision": reward_collision,
+            "disturbance": self._last_d.copy(),
+        }
+        if self.render_mode == "human":
+            self.render()
+        return self._get_obs(), float(reward), bool(terminated), False, info
