@@ -61,13 +61,13 @@
   <worldbody>
     <light name="sun" pos="0 0 6" dir="0 0.2 -1" directional="true" diffuse="0.6 0.6 0.6" castshadow="true"/>
     <geom name="floor" type="plane" size="0 0 0.05" material="grid" contype="0" conaffinity="0"/>
-    <camera name="overview" pos="4.5 -3.5 6.0" xyaxes="0.6 0.8 0 -0.55 0.41 0.73"/>
+    <camera name="overview" pos="3.6 -2.4 5.0" xyaxes="0.781 0.625 0 -0.370 0.462 0.806" fovy="50"/>
 
     <body name="base" pos="0 0 0">
       <joint name="base_x" type="slide" axis="1 0 0"/>
       <joint name="base_y" type="slide" axis="0 1 0"/>
       <inertial pos="0 0 0.275" mass="40" diaginertia="1.24 1.62 2.03"/>
-      <camera name="track" mode="trackcom" pos="2.4 -2.4 2.2" xyaxes="0.707 0.707 0 -0.4 0.4 0.825"/>
+      <camera name="track" mode="trackcom" pos="2.2 -2.2 2.0" xyaxes="0.707 0.707 0 -0.290 0.290 0.912"/>
       <!-- body box 0.6 x 0.5 x 0.35 m (visual), 0.10 m ground clearance -->
       <geom name="base_box" class="visual" type="box" size="0.3 0.25 0.175" pos="0 0 0.275" material="base"/>
       <geom name="wheel_fl" class="visual" type="cylinder" size="0.06 0.02" pos="0.22 0.23 0.06" euler="1.5708 0 0" material="wheel"/>
