@@ -1,0 +1,127 @@
+"""The nominal GoalPlanner: it completes the tasks without obstacles and collides without a shield.
+
+Also checks the design of scenario A: a scripted detour passes safely, so a shield has room.
+"""
+
+from __future__ import annotations
+
+import gymnasium
+import numpy as np
+import pytest
+
+from safe_env.planners import GoalPlanner
+from safe_env.scenario import load_scenario
+
+A_ID = "safe_env/MobileManipulatorApproach-v0"
+B_ID = "safe_env/MobileManipulatorClutter-v0"
+
+
+def _run(env, controller, seed: int):
+    obs, info = env.reset(seed=seed)
+    steps = 0
+    while True:
+        action, _ = controller.predict(obs, deterministic=True)
+        obs, _, term, trunc, info = env.step(action)
+        steps += 1
+        if term or trunc:
+            return info, steps
+
+
+def test_planner_reaches_the_goal_of_scenario_a_without_obstacles():
+    sc = load_scenario("scenario_a").without_obstacles()
+    env = gymnasium.make(A_ID, scenario=sc)
+    try:
+        for seed in range(3):
+            info, steps = _run(env, GoalPlanner(env), seed)
+            assert info["is_success"] and info["collisions"] == 0
+            assert steps * env.unwrapped.control_dt < 4.0
+            base = env.unwrapped.robot_state()[0][:2]
+            assert np.linalg.norm(base - [0.0, 2.0]) <= 0.1
+    finally:
+        env.close()
+
+
+def test_planner_completes_scenario_b_without_obstacles():
+    """Grasp at goal A (under the sine disturbance), carry the object to goal B."""
+    sc = load_scenario("scenario_b").without_obstacles()
+    env = gymnasium.make(B_ID, scenario=sc)
+    u = env.unwrapped
+    try:
+        for seed in range(3):
+            obs, _ = env.reset(seed=seed)
+            planner = GoalPlanner(env)
+            grasped_at = None
+            while True:
+                action, _ = planner.predict(obs)
+                obs, _, term, trunc, info = env.step(action)
+                if grasped_at is None and info["goal_index"] == 1:
+                    grasped_at = u.data.time
+                    assert info["reward_goal"] == u.goal_bonus
+                    assert obs[28] == 1.0 and obs[27] > 0.9  # grasped, gripper closed
+                if term or trunc:
+                    break
+            assert info["is_success"] and info["goal_index"] == 2 and term and not trunc
+            assert grasped_at is not None
+            # the object travelled with the end effector
+            obj = u.data.mocap_pos[u._built.object_mocap[0]]
+            np.testing.assert_allclose(obj, u.data.site_xpos[u.ee_site_id], atol=0.05)
+            assert np.linalg.norm(u.robot_state()[0][:2] - [0.0, 6.0]) <= 0.15
+    finally:
+        env.close()
+
+
+def test_planner_without_shield_collides_in_scenario_a():
+    env = gymnasium.make(A_ID, terminate_on_collision=True)
+    try:
+        collided = sum(_run(env, GoalPlanner(env), seed)[0]["cost"] > 0 for seed in range(20))
+    finally:
+        env.close()
+    assert collided >= 15
+
+
+def test_planner_without_shield_collides_in_scenario_b():
+    env = gymnasium.make(B_ID, terminate_on_collision=True)
+    try:
+        collided = sum(_run(env, GoalPlanner(env), seed)[0]["cost"] > 0 for seed in range(3))
+    finally:
+        env.close()
+    assert collided == 3
+
+
+class _Detour:
+    """Scenario A's way around: step left, let the crossing cylinder pass, go up, then right."""
+
+    PLAN = ((0.0, (-0.9, 0.0)), (2.6, (-0.9, 2.2)), (4.8, (0.0, 2.0)))
+
+    def __init__(self, env):
+        self.env = env.unwrapped
+        self.planner = GoalPlanner(env)
+
+    def predict(self, obs, deterministic=True):
+        t = float(self.env.data.time)
+        target = np.array([p for t0, p in self.PLAN if t >= t0][-1])
+        u = self.planner.velocity()
+        v = 2.5 * (target - self.env.robot_state()[0][:2])
+        u[:2] = v / max(1.0, float(np.linalg.norm(v)))
+        return self.env.velocity_to_action(u).astype(np.float32), None
+
+
+def test_scenario_a_has_a_safe_passage():
+    env = gymnasium.make(A_ID)
+    try:
+        for seed in range(10):
+            info, _ = _run(env, _Detour(env), seed)
+            assert info["is_success"] and info["collisions"] == 0, seed
+    finally:
+        env.close()
+
+
+def test_planner_argument_errors():
+    env = gymnasium.make(A_ID)
+    try:
+        with pytest.raises(ValueError, match="base_gain must be > 0"):
+            GoalPlanner(env, base_gain=0.0)
+        with pytest.raises(ValueError, match=r"speed_fraction must be in \(0, 1\]"):
+            GoalPlanner(env, speed_fraction=1.5)
+    finally:
+        env.close()
