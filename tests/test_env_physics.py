@@ -168,7 +168,7 @@ def test_obstacles_follow_their_trajectories_and_measured_velocity():
         np.testing.assert_array_equal(cyl.size, [source.half_height, source.radius])
         box = next(s for s in states if s.name == "arch_left")
         assert box.type == "box" and box.group == "archway"
-        np.testing.assert_array_equal(box.half_extents, [0.825, 0.3, 0.02])
+        np.testing.assert_array_equal(box.half_extents, [0.8807, 0.3, 0.02])
         expected = np.zeros(9)
         mujoco.mju_quat2Mat(expected, env.scenario.obstacles[7].orientation)
         np.testing.assert_allclose(box.rotation, expected.reshape(3, 3))

@@ -1,6 +1,6 @@
 """The nominal GoalPlanner: it completes the tasks without obstacles and collides without a shield.
 
-Also checks the design of scenario A: a scripted detour passes safely, so a shield has room.
+Also checks the design of the scenarios: scripted detours pass safely, so a shield has room.
 """
 
 from __future__ import annotations
@@ -8,12 +8,14 @@ from __future__ import annotations
 import gymnasium
 import numpy as np
 import pytest
+import yaml
 
 from safe_env.planners import GoalPlanner
-from safe_env.scenario import load_scenario
+from safe_env.scenario import SCENARIO_DIR, load_scenario
 
 A_ID = "safe_env/MobileManipulatorApproach-v0"
 B_ID = "safe_env/MobileManipulatorClutter-v0"
+SCENARIO_B = SCENARIO_DIR / "scenario_b.yaml"
 
 
 def _run(env, controller, seed: int):
@@ -123,5 +125,55 @@ def test_planner_argument_errors():
             GoalPlanner(env, base_gain=0.0)
         with pytest.raises(ValueError, match=r"speed_fraction must be in \(0, 1\]"):
             GoalPlanner(env, speed_fraction=1.5)
+    finally:
+        env.close()
+
+
+class _StaticRouteB:
+    """Scenario B's static clutter: after the grasp, turn the arm (pan +90 deg) and follow a
+    route between the pillars, through the middle of the archway and under the table."""
+
+    ROUTE = (
+        (-0.85, 1.2),
+        (-0.45, 2.2),
+        (0.0, 2.5),
+        (0.0, 3.75),
+        (-0.25, 4.3),
+        (-0.2, 5.0),
+        (-0.15, 5.5),
+        (0.0, 6.0),
+    )
+
+    def __init__(self, env):
+        self.env = env.unwrapped
+        self.planner = GoalPlanner(env)
+        self.k = 0
+
+    def predict(self, obs, deterministic=True):
+        env = self.env
+        u = self.planner.velocity()
+        if env.goal_index == 1:
+            self.planner.q_nominal[2] = env.robot_description.q_home[2] + np.pi / 2
+            base = env.robot_state()[0][:2]
+            target = np.array(self.ROUTE[self.k])
+            if np.linalg.norm(target - base) < 0.12 and self.k < len(self.ROUTE) - 1:
+                self.k += 1
+            v = 2.0 * (target - base)
+            u[:2] = v / max(1.0, float(np.linalg.norm(v)) / 0.6)
+        return env.velocity_to_action(u).astype(np.float32), None
+
+
+def test_scenario_b_static_clutter_has_a_passage():
+    full = load_scenario("scenario_b")
+    static = [o for o in full.obstacles if o.motion.kind == "static"]
+    assert len(static) == 14
+    with open(SCENARIO_B, encoding="utf-8") as f:
+        raw = yaml.safe_load(f)
+    raw["obstacles"] = [o for o in raw["obstacles"] if "motion" not in o]
+    env = gymnasium.make(B_ID, scenario=raw)
+    try:
+        for seed in range(3):
+            info, _ = _run(env, _StaticRouteB(env), seed)
+            assert info["is_success"] and info["collisions"] == 0, seed
     finally:
         env.close()

@@ -26,7 +26,7 @@ __all__ = [
 OBSTACLE_CONTYPE = 1
 OBSTACLE_CONAFFINITY = 2
 #: Half extents of the box-shaped object to grasp (visual only: it never collides).
-OBJECT_HALF_EXTENTS = (0.014, 0.014, 0.045)
+OBJECT_HALF_EXTENTS = (0.014, 0.014, 0.08)
 _DEFAULT_RGBA = {
     "sphere": (0.85, 0.25, 0.25, 1.0),
     "cylinder": (0.25, 0.45, 0.85, 1.0),

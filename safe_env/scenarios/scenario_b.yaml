@@ -12,31 +12,31 @@ control_dt: 0.02
 max_episode_steps: 1500
 start: [0.0, 0.0]
 goals:
-  - {base: [-1.0, 0.0], ee: [-1.62, 0.0, 0.62], grasp: true, tolerance: 0.1, ee_tolerance: 0.04}
+  - {base: [-1.0, 0.0], ee: [-1.62, 0.0, 0.66], grasp: true, tolerance: 0.1, ee_tolerance: 0.04}
   - {base: [0.0, 6.0], ee: null, grasp: false, tolerance: 0.15}
 obstacle_speed: 1.0
 obstacles:
   # shelf holding the object (flat top on an elongated post)
-  - {name: shelf_top, group: shelf, type: box, half_extents: [0.18, 0.25, 0.02], position: [-1.75, 0.0, 0.54]}
-  - {name: shelf_post, group: shelf, type: box, half_extents: [0.04, 0.04, 0.26], position: [-1.75, 0.0, 0.26]}
+  - {name: shelf_top, group: shelf, type: box, half_extents: [0.18, 0.25, 0.02], position: [-1.75, 0.0, 0.56]}
+  - {name: shelf_post, group: shelf, type: box, half_extents: [0.04, 0.04, 0.27], position: [-1.75, 0.0, 0.27]}
   # static clutter: flat plates at arm height, pillars, a beam
-  - {name: plate_left, type: box, half_extents: [0.45, 0.2, 0.02], position: [-1.45, 1.6, 0.85]}
-  - {name: plate_right, type: box, half_extents: [0.5, 0.18, 0.02], position: [0.4, 3.9, 0.9]}
-  - {name: pillar_1, type: box, half_extents: [0.06, 0.06, 0.7], position: [-0.2, 1.2, 0.7]}
+  - {name: plate_left, type: box, half_extents: [0.45, 0.2, 0.02], position: [-1.6, 1.6, 0.85]}
+  - {name: plate_right, type: box, half_extents: [0.45, 0.15, 0.02], position: [0.8, 4.05, 0.9]}
+  - {name: pillar_1, type: box, half_extents: [0.06, 0.06, 0.7], position: [-0.1, 1.2, 0.7]}
   - {name: pillar_2, type: box, half_extents: [0.06, 0.06, 0.7], position: [-1.05, 2.4, 0.7]}
   - {name: beam_exit, type: box, half_extents: [0.6, 0.05, 0.05], position: [0.9, 5.3, 0.85],
      orientation: [0.9962, 0.0, 0.0, 0.0872]}
-  # stationary triangular archway at y = 3: boards from (-+0.95, 3, 0) up to the apex (0, 3, 1.35)
-  - {name: arch_left, group: archway, type: box, half_extents: [0.825, 0.3, 0.02],
-     position: [-0.475, 3.0, 0.675], orientation: [0.8876, 0.0, -0.4607, 0.0], rgba: [0.5, 0.35, 0.6, 1]}
-  - {name: arch_right, group: archway, type: box, half_extents: [0.825, 0.3, 0.02],
-     position: [0.475, 3.0, 0.675], orientation: [0.8876, 0.0, 0.4607, 0.0], rgba: [0.5, 0.35, 0.6, 1]}
-  # table at y = 4.6: top at 1.1 m, legs 1.64 m apart in x
-  - {name: table_top, group: table, type: box, half_extents: [0.9, 0.4, 0.03], position: [0.0, 4.6, 1.1]}
-  - {name: table_leg_1, group: table, type: box, half_extents: [0.04, 0.04, 0.535], position: [-0.82, 4.28, 0.535]}
-  - {name: table_leg_2, group: table, type: box, half_extents: [0.04, 0.04, 0.535], position: [0.82, 4.28, 0.535]}
-  - {name: table_leg_3, group: table, type: box, half_extents: [0.04, 0.04, 0.535], position: [-0.82, 4.92, 0.535]}
-  - {name: table_leg_4, group: table, type: box, half_extents: [0.04, 0.04, 0.535], position: [0.82, 4.92, 0.535]}
+  # stationary triangular archway at y = 3: boards from (-+1.0, 3, 0) up to the apex (0, 3, 1.45)
+  - {name: arch_left, group: archway, type: box, half_extents: [0.8807, 0.3, 0.02],
+     position: [-0.5, 3.0, 0.725], orientation: [0.8854, 0.0, -0.4648, 0.0], rgba: [0.5, 0.35, 0.6, 1]}
+  - {name: arch_right, group: archway, type: box, half_extents: [0.8807, 0.3, 0.02],
+     position: [0.5, 3.0, 0.725], orientation: [0.8854, 0.0, 0.4648, 0.0], rgba: [0.5, 0.35, 0.6, 1]}
+  # table at y = 4.6: top at 1.15 m, legs 1.64 m apart in x
+  - {name: table_top, group: table, type: box, half_extents: [0.9, 0.4, 0.03], position: [0.0, 4.6, 1.15]}
+  - {name: table_leg_1, group: table, type: box, half_extents: [0.04, 0.04, 0.56], position: [-0.82, 4.28, 0.56]}
+  - {name: table_leg_2, group: table, type: box, half_extents: [0.04, 0.04, 0.56], position: [0.82, 4.28, 0.56]}
+  - {name: table_leg_3, group: table, type: box, half_extents: [0.04, 0.04, 0.56], position: [-0.82, 4.92, 0.56]}
+  - {name: table_leg_4, group: table, type: box, half_extents: [0.04, 0.04, 0.56], position: [0.82, 4.92, 0.56]}
   # moving spheres
   - name: sphere_1
     type: sphere
