@@ -8,9 +8,10 @@ from __future__ import annotations
 
 import gymnasium
 
+from safe_env.envs.obstacles import ObstacleState
 from safe_env.scenario import load_scenario
 
-__all__ = ["ENV_IDS", "register_envs"]
+__all__ = ["ENV_IDS", "ObstacleState", "register_envs"]
 
 _ENTRY_POINT = "safe_env.envs.mobile_manipulator_v0:MobileManipulatorEnv"
 

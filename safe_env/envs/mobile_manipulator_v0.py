@@ -121,6 +121,9 @@ class MobileManipulatorEnv(MujocoEnv, utils.EzPickle):
     the end of the step. ``info["min_distance"]`` is the true minimum robot-obstacle distance
     (``mj_geomDistance``, capped at ``distance_max``), ``info["closest_pair"]`` its (robot geom,
     obstacle) names and ``info["collisions"]`` the number of collision steps so far.
+    Robot-obstacle contacts are physical: the kinematic obstacles push the robot away (no other
+    contacts exist: no self-collision, no floor contact). ``info["disturbance"]`` is the mean
+    disturbance added to the command over the step.
 
     ## Starting State
     The ``home`` keyframe (compact arm, gripper open) with the base at the scenario's ``start``;
