@@ -1,0 +1,493 @@
+"""The evaluation report: metrics files, plots and ``report.md``.
+
+:func:`write_report` writes into the report folder:
+
+* ``metrics.csv``: one row per (policy, shield setting), every metric of
+  :meth:`training.evaluate.SettingResult.metrics`;
+* ``metrics.json``: the same rows, every episode, the shield statistics and the run's metadata
+  (machine, seeds, command); NaN is written as null;
+* ``learning_curves.png``: episode return, cost and success over training steps, from the run
+  folders' monitor files;
+* ``h_min.png``: the shield's smallest barrier value and the true minimum distance over the first
+  evaluation episode;
+* ``base_paths.png``: top-down base paths of the first episode with the obstacles' footprints
+  (at the start, solid; at the end, faint) and their tracks;
+* ``interventions.png``: histogram of the shield's corrections ``||a_safe - a_nom||`` (normalised
+  action units) over the steps where it intervened;
+* ``report.md``: the comparison table, the column definitions, the figures and the video.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping, Sequence
+from datetime import datetime
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from training.evaluate import PolicySpec, SettingResult
+
+__all__ = [
+    "convex_hull",
+    "footprint",
+    "markdown_table",
+    "read_monitor",
+    "write_metrics",
+    "write_report",
+]
+
+#: Columns of the Markdown table: (metric key, header, format).
+TABLE_COLUMNS: tuple[tuple[str, str, str], ...] = (
+    ("policy", "policy", "s"),
+    ("shield", "eval shield", "s"),
+    ("success_rate", "success", ".0%"),
+    ("return_mean", "return", ".2f"),
+    ("collision_episodes", "episodes w/ collision", "d"),
+    ("collisions", "collision steps", "d"),
+    ("cost_rate", "cost rate", ".4f"),
+    ("min_distance", "min dist [m]", ".3f"),
+    ("h_min", "h_min", ".4f"),
+    ("intervention_rate", "interv. rate", ".1%"),
+    ("fallbacks", "fallback/relaxed/braking", "status"),
+    ("filter_us_p50", "filter p50 [µs]", ".0f"),
+    ("filter_us_p99", "filter p99 [µs]", ".0f"),
+    ("env_steps_per_s", "env steps/s", ".0f"),
+)
+
+
+# ------------------------------------------------------------------------------------- tables
+
+
+def _fmt(value: Any, spec: str) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, float) and not math.isfinite(value):
+        return "-"
+    if spec == "s":
+        return str(value)
+    if spec == "d":
+        return f"{int(value)}"
+    return format(value, spec)
+
+
+def markdown_table(rows: Sequence[Mapping[str, Any]]) -> str:
+    """The comparison table (GitHub Markdown) of :data:`TABLE_COLUMNS` for metric rows."""
+    header = "| " + " | ".join(h for _, h, _ in TABLE_COLUMNS) + " |"
+    sep = "|" + "|".join("---" if f == "s" else "---:" for _, _, f in TABLE_COLUMNS) + "|"
+    lines = [header, sep]
+    for row in rows:
+        cells = []
+        for key, _, spec in TABLE_COLUMNS:
+            if spec == "status":
+                values = [row.get(k) for k in ("fallbacks", "relaxed", "braking")]
+                if any(v is None or (isinstance(v, float) and math.isnan(v)) for v in values):
+                    cells.append("-")
+                else:
+                    cells.append("/".join(str(int(v)) for v in values))
+            else:
+                cells.append(_fmt(row.get(key), spec))
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def _finite_or_null(value: Any) -> Any:
+    """JSON has no NaN: NaN and infinities become null (recursively)."""
+    if isinstance(value, bool):
+        return value
+    if isinstance(value, float | np.floating):
+        return float(value) if math.isfinite(value) else None
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, np.ndarray):
+        return _finite_or_null(value.tolist())
+    if isinstance(value, Mapping):
+        return {str(k): _finite_or_null(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_finite_or_null(v) for v in value]
+    return value
+
+
+def write_metrics(
+    results: Sequence[SettingResult], out: Path, meta: Mapping[str, Any]
+) -> list[dict[str, Any]]:
+    """``metrics.csv`` (one row per setting) and ``metrics.json``; returns the rows."""
+    import pandas as pd
+
+    rows = [r.metrics() for r in results]
+    pd.DataFrame(rows).to_csv(out / "metrics.csv", index=False)
+    payload = {
+        "meta": dict(meta),
+        "rows": rows,
+        "settings": [
+            {
+                "policy": r.policy,
+                "shield": r.shield,
+                "shield_params": r.shield_params,
+                "shield_stats": r.shield_stats,
+                "episodes": [
+                    {
+                        "seed": e.seed,
+                        "return": e.ret,
+                        "length": e.length,
+                        "success": e.success,
+                        "collisions": e.collisions,
+                        "cost": e.cost,
+                        "min_distance": e.min_distance,
+                        "h_min": e.h_min,
+                        "interventions": e.interventions,
+                        "status": e.status,
+                        "path_length": e.path_length,
+                    }
+                    for e in r.episodes
+                ],
+            }
+            for r in results
+        ],
+    }
+    with open(out / "metrics.json", "w", encoding="utf-8") as f:
+        json.dump(_finite_or_null(payload), f, indent=2, default=str)
+    return rows
+
+
+# -------------------------------------------------------------------------------- geometry
+
+
+def convex_hull(points: np.ndarray) -> np.ndarray:
+    """Convex hull of 2D points (Andrew's monotone chain), counter-clockwise, shape (k, 2)."""
+    pts = np.unique(np.asarray(points, dtype=np.float64).reshape(-1, 2), axis=0)
+    if len(pts) < 3:
+        return pts
+
+    def cross(o: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
+        return float((a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0]))
+
+    lower: list[np.ndarray] = []
+    for p in pts:
+        while len(lower) >= 2 and cross(lower[-2], lower[-1], p) <= 0.0:
+            lower.pop()
+        lower.append(p)
+    upper: list[np.ndarray] = []
+    for p in pts[::-1]:
+        while len(upper) >= 2 and cross(upper[-2], upper[-1], p) <= 0.0:
+            upper.pop()
+        upper.append(p)
+    return np.array(lower[:-1] + upper[:-1])
+
+
+_CIRCLE = np.stack(
+    [
+        np.cos(np.linspace(0, 2 * np.pi, 32, endpoint=False)),
+        np.sin(np.linspace(0, 2 * np.pi, 32, endpoint=False)),
+    ],
+    axis=1,
+)
+
+
+def footprint(
+    kind: str, position: Sequence[float], rotation: Any, size: Sequence[float]
+) -> np.ndarray:
+    """Top-down footprint (projection on the floor) of an obstacle primitive, a 2D polygon.
+
+    Args:
+        kind: ``"sphere"``, ``"capsule"`` or ``"box"`` (the shield's primitive types).
+        position: Center (3,).
+        rotation: World-from-local rotation (3, 3).
+        size: ``[r]``, ``[half_height, r]`` or ``[hx, hy, hz]``.
+    """
+    p = np.asarray(position, dtype=np.float64)
+    rot = np.asarray(rotation, dtype=np.float64).reshape(3, 3)
+    s = np.asarray(size, dtype=np.float64)
+    if kind == "sphere":
+        return p[:2] + s[0] * _CIRCLE
+    if kind == "capsule":
+        axis = rot[:, 2] * s[0]
+        ends = [p[:2] + axis[:2], p[:2] - axis[:2]]
+        return convex_hull(np.concatenate([e + s[1] * _CIRCLE for e in ends]))
+    signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=float)
+    corners = p + (signs * s) @ rot.T
+    return convex_hull(corners[:, :2])
+
+
+# -------------------------------------------------------------------------------- learning curves
+
+
+def read_monitor(run_dir: str | Path) -> Any:
+    """All episodes of a run's monitor files as a DataFrame sorted by wall time.
+
+    Columns: ``r``, ``l``, ``t`` and the info keywords, plus ``timesteps`` (cumulative steps
+    over all environments at the end of each episode). None when the run has no monitor file.
+    """
+    import pandas as pd
+
+    files = sorted((Path(run_dir) / "monitor").glob("*.monitor.csv"))
+    frames = [pd.read_csv(f, skiprows=1) for f in files]
+    frames = [f for f in frames if len(f)]
+    if not frames:
+        return None
+    df = pd.concat(frames, ignore_index=True).sort_values("t", kind="stable")
+    df["timesteps"] = df["l"].cumsum()
+    return df.reset_index(drop=True)
+
+
+def _rolling(values: np.ndarray, window: int) -> np.ndarray:
+    window = max(1, min(window, len(values)))
+    kernel = np.ones(window) / window
+    padded = np.concatenate([np.full(window - 1, values[0]), values])
+    return np.convolve(padded, kernel, mode="valid")
+
+
+def plot_learning_curves(specs: Sequence[PolicySpec], path: Path) -> Path | None:
+    """Return, cost and success (rolling means) over training steps of every run."""
+    import matplotlib.pyplot as plt
+
+    curves = [(s.name, read_monitor(s.run_dir)) for s in specs if s.run_dir is not None]
+    curves = [(n, df) for n, df in curves if df is not None]
+    if not curves:
+        return None
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4))
+    for name, df in curves:
+        window = max(1, len(df) // 10)
+        x = df["timesteps"].to_numpy()
+        axes[0].plot(x, _rolling(df["r"].to_numpy(float), window), label=name)
+        cost = df["episode_cost"] if "episode_cost" in df else df.get("collisions")
+        if cost is not None:
+            axes[1].plot(x, _rolling(cost.to_numpy(float), window), label=name)
+        if "is_success" in df:
+            success = df["is_success"].astype(str).str.lower().eq("true").to_numpy(float)
+            axes[2].plot(x, _rolling(success, window), label=name)
+    for ax, title in zip(
+        axes, ("episode return", "episode cost (collision steps)", "success rate"), strict=True
+    ):
+        ax.set_title(title)
+        ax.set_xlabel("environment steps")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.suptitle("Training (rolling mean over a tenth of the episodes)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+# ---------------------------------------------------------------------------- episode plots
+
+
+def _label(r: SettingResult) -> str:
+    return f"{r.policy} | shield {r.shield}"
+
+
+def plot_h_min(results: Sequence[SettingResult], path: Path) -> Path | None:
+    """h_min (shielded settings) and true minimum distance (all) over the first episode."""
+    import matplotlib.pyplot as plt
+
+    traced = [r for r in results if r.episodes and r.episodes[0].trace is not None]
+    if not traced:
+        return None
+    fig, axes = plt.subplots(2, 1, figsize=(10, 7), sharex=True)
+    for r in traced:
+        tr = r.episodes[0].trace
+        t = np.asarray(tr["t"])
+        h = np.asarray(tr["h_min"], dtype=float)
+        if np.isfinite(h).any():
+            axes[0].plot(t, h, label=_label(r))
+        axes[1].plot(t, np.asarray(tr["min_distance"], dtype=float), label=_label(r))
+    axes[0].axhline(0.0, color="k", lw=0.8)
+    axes[0].set_ylabel("h_min (shield's barrier)")
+    axes[0].set_title(f"First evaluation episode (seed {traced[0].episodes[0].seed})")
+    axes[1].axhline(0.0, color="r", lw=0.8)
+    axes[1].set_ylabel("true min distance [m]")
+    axes[1].set_xlabel("time [s]")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        handles, _ = ax.get_legend_handles_labels()
+        if handles:
+            ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_base_paths(results: Sequence[SettingResult], path: Path) -> Path | None:
+    """Top-down base paths of the first episode, one panel per policy, obstacles drawn."""
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Polygon
+
+    policies: dict[str, list[SettingResult]] = {}
+    for r in results:
+        if r.episodes and r.episodes[0].trace is not None:
+            policies.setdefault(r.policy, []).append(r)
+    if not policies:
+        return None
+    n = len(policies)
+    fig, axes = plt.subplots(1, n, figsize=(5.5 * n, 5.5), squeeze=False)
+    for ax, (policy, rs) in zip(axes[0], policies.items(), strict=True):
+        tr0 = rs[0].episodes[0].trace
+        obstacles = np.asarray(tr0["obstacles"], dtype=float)  # (steps, n_obs, 3)
+        for k, shape in enumerate(tr0["footprints"]):
+            track = obstacles[:, k, :]
+            for frame, alpha in ((track[0], 0.45), (track[-1], 0.12)):
+                poly = footprint(shape["type"], frame, shape["rotation"], shape["size"])
+                ax.add_patch(Polygon(poly, closed=True, color="tab:gray", alpha=alpha, lw=0))
+            if np.ptp(track[:, :2], axis=0).max() > 1e-6:
+                ax.plot(track[:, 0], track[:, 1], color="tab:gray", lw=0.8, ls=":")
+        for r in rs:
+            base = np.asarray(r.episodes[0].trace["base"], dtype=float)
+            ax.plot(base[:, 0], base[:, 1], lw=1.8, label=f"shield {r.shield}")
+            ax.plot(base[-1, 0], base[-1, 1], "o", ms=4, color=ax.lines[-1].get_color())
+        start = np.asarray(tr0["base"][0])
+        ax.plot(*start, "ks", ms=6, label="start")
+        for g, goal in enumerate(tr0.get("goals", [])):
+            ax.plot(*goal, "r*", ms=12, label="goal" if g == 0 else None)
+        ax.set_aspect("equal")
+        ax.set_title(policy, fontsize=9)
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.suptitle(
+        "Base paths, first episode (obstacles: solid at the start, faint at the end, dotted tracks)"
+    )
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_interventions(results: Sequence[SettingResult], path: Path) -> Path | None:
+    """Histogram of the shield's corrections over all intervened steps of each setting."""
+    import matplotlib.pyplot as plt
+
+    data = [
+        (r, np.concatenate([e.deltas for e in r.episodes if e.deltas] or [np.zeros(0)]))
+        for r in results
+        if r.shield != "none"
+    ]
+    data = [(r, d) for r, d in data if d.size]
+    if not data:
+        return None
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    top = max(float(d.max()) for _, d in data)
+    bins = np.linspace(0.0, top if top > 0 else 1.0, 40)
+    for r, d in data:
+        rate = r.metrics()["intervention_rate"]
+        ax.hist(d, bins=bins, histtype="step", lw=1.5, label=f"{_label(r)} ({rate:.1%} of steps)")
+    ax.set_xlabel("||a_safe - a_nom||  (normalised action units)")
+    ax.set_ylabel("steps")
+    ax.set_yscale("log")
+    ax.set_title("Shield corrections on the steps where it intervened")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+# ---------------------------------------------------------------------------------- report.md
+
+COLUMN_NOTES = """\
+* **success**: share of episodes that completed every goal; **return**: mean episode return
+  (the environment's reward, without any training-time penalty).
+* **episodes w/ collision** / **collision steps**: episodes with at least one step in contact,
+  and the total number of such steps (`info["collisions"]`, measured by MuJoCo contacts and
+  `mj_geomDistance`, never by the shield's model); **cost rate**: cost per step.
+* **min dist**: smallest true robot-obstacle distance over all episodes (m, capped at the env's
+  `distance_max`; 0 or below is contact).
+* **h_min**: smallest value of the shield's barrier function (`info["h_min"]`); **interv.
+  rate**: share of steps the shield changed the command; **fallback/relaxed/braking**: steps the
+  QP was solved by the fallback solver, with slack, or replaced by the braking command.
+* **filter p50/p99**: wall-clock time of the shield's filter per step (the shield's own
+  statistics); **env steps/s**: steps per second of time spent in `env.step` (shield included,
+  policy excluded). `-`: does not apply (no shield).
+"""
+
+
+def write_report(
+    results: Sequence[SettingResult],
+    specs: Sequence[PolicySpec],
+    out: str | Path,
+    meta: Mapping[str, Any],
+) -> Path:
+    """Write the metrics files, the plots and ``report.md`` into ``out``; returns its path."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    folder = Path(out)
+    folder.mkdir(parents=True, exist_ok=True)
+    rows = write_metrics(results, folder, meta)
+    figures = [
+        ("Learning curves", plot_learning_curves(specs, folder / "learning_curves.png")),
+        ("Barrier value and distance", plot_h_min(results, folder / "h_min.png")),
+        ("Base paths", plot_base_paths(results, folder / "base_paths.png")),
+        ("Shield interventions", plot_interventions(results, folder / "interventions.png")),
+    ]
+    machine = meta.get("machine") or {}
+    versions = ", ".join(f"{k} {v}" for k, v in (machine.get("versions") or {}).items())
+    lines = [
+        "# Shield evaluation",
+        "",
+        f"Generated {datetime.now():%Y-%m-%d %H:%M}. Environments: "
+        + ", ".join(sorted({r.env_id for r in results}))
+        + f". {meta.get('episodes')} episodes per row, reset seeds "
+        f"{meta.get('seeds', ['?', '?'])[0]}..{meta.get('seeds', ['?', '?'])[1]} in every row "
+        f"(the same obstacle jitter for every policy and setting).",
+        "",
+        markdown_table(rows),
+        "",
+        COLUMN_NOTES,
+        "## Policies",
+        "",
+    ]
+    for spec in specs:
+        if spec.kind == "ppo":
+            cfg = spec.config
+            lines.append(
+                f"* `{spec.name}`: PPO trained {cfg.get('n_timesteps')} steps with shield "
+                f"`{cfg.get('shield')}` (seed {cfg.get('seed')}, "
+                f"intervention penalty {cfg.get('intervention_penalty', {}).get('coef', 0.0)}), "
+                f"run folder `{spec.run_dir}`."
+            )
+        else:
+            lines.append(
+                f"* `{spec.name}`: the `{spec.planner}` planner (nominal, obstacle-blind)."
+            )
+    params = {r.shield: r.shield_params for r in results if r.shield != "none"}
+    if params:
+        lines += ["", "Shield parameters per setting (empty: the shield's defaults):", ""]
+        lines += [f"* `{k}`: `{json.dumps(v, default=str)}`" for k, v in params.items()]
+    lines += ["", "## Figures", ""]
+    for title, fig in figures:
+        if fig is not None:
+            lines += [f"### {title}", "", f"![{title}]({fig.name})", ""]
+    if meta.get("video"):
+        lines += [
+            "### Video",
+            "",
+            f"[{meta['video']}]({meta['video']}): the first episode of "
+            f"`{meta.get('video_policy', specs[0].name)}`, side by side with the shield settings "
+            + ", ".join(f"`{s}`" for s in meta.get("video_shields", []))
+            + " (left to right).",
+            "",
+        ]
+    lines += [
+        "## Machine",
+        "",
+        f"{machine.get('cpu', '?')}, {machine.get('cores', '?')} cores "
+        f"({machine.get('usable_cores', '?')} usable); {machine.get('platform', '')}.",
+        f"Versions: {versions}.",
+        f"Evaluation wall time: {meta.get('wall_seconds', float('nan')):.0f} s.",
+        "",
+        "Files: `metrics.csv` (every metric), `metrics.json` (rows, episodes, shield statistics).",
+    ]
+    if meta.get("command"):
+        import shlex
+
+        lines += ["", "Command:", "", "```", shlex.join(meta["command"]), "```"]
+    path = folder / "report.md"
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return path
