@@ -1,16 +1,15 @@
 """PPO training, shield-vs-no-shield evaluation, reports and benchmarks for safe_env.
 
-Importing this package first loads triton's native library when it is installed: with
-``MUJOCO_GL=osmesa``, Mesa's software renderer brings its own LLVM, and triton (which torch
-imports when an optimizer is built) segfaults if it is loaded after it. Loading triton first
-avoids the clash; import ``training`` before ``safe_env``/``mujoco`` in a process that renders
-with OSMesa and builds a PPO model.
+With ``MUJOCO_GL=osmesa`` (headless software rendering, what ``make`` uses), ``import mujoco``
+loads Mesa's libOSMesa and its LLVM; triton's native library, which torch imports when the first
+optimizer is built, bundles another LLVM and segfaults when it is loaded after Mesa's. Under
+OSMesa this package therefore hides triton from torch (``sys.modules["triton"] = None``, so torch
+sees no triton, which it only needs for GPU kernels): importing ``training`` anywhere in a
+process, before or after ``mujoco``, makes PPO safe to build there.
 """
 
-import importlib.util as _util
+import os as _os
+import sys as _sys
 
-if _util.find_spec("triton") is not None:  # pragma: no branch - depends on the torch wheel
-    try:
-        import triton  # noqa: F401
-    except Exception:  # a broken triton must not break training without it
-        pass
+if _os.environ.get("MUJOCO_GL", "").lower() == "osmesa" and "triton" not in _sys.modules:
+    _sys.modules["triton"] = None  # type: ignore[assignment]

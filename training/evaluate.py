@@ -140,10 +140,14 @@ class _PPOActor:
     """A PPO model and its observation normalisation (frozen)."""
 
     def __init__(self, spec: PolicySpec) -> None:
+        import torch
         from stable_baselines3 import PPO
         from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
         assert spec.run_dir is not None
+        # One observation at a time: threads only add synchronisation (ms per call when the
+        # cores are busy).
+        torch.set_num_threads(1)
         self.model = PPO.load(spec.run_dir / "model.zip", device="cpu")
         config = spec.config
         dummy = DummyVecEnv(

@@ -1,0 +1,210 @@
+"""The end-to-end job: PPO with and without the RDCBF shield on scenario A, evaluated both ways.
+
+``python -m training.demo`` (``make demo``) runs :func:`run_demo`:
+
+1. measures environment steps per second with and without the shield (the GoalPlanner driving);
+2. trains PPO twice on ``safe_env/MobileManipulatorApproach-v0`` with the same seed and
+   hyperparameters (``training/hyperparams/ppo.yml``): once with the RDCBF shield in the loop,
+   once without;
+3. evaluates both policies and the GoalPlanner (the obstacle-blind nominal controller, as a
+   reference) without and with the shield, on the same evaluation seeds;
+4. prints the comparison table and the path of the report (``reports/demo_<stamp>/report.md``,
+   with plots and a video).
+
+The default budget (``--timesteps 75000`` per run, ``--episodes 20``) finishes in about 15
+minutes on 2 CPU cores; larger budgets by flag. Runs go to ``runs/``, reports to ``reports/``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from collections.abc import Sequence
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+from training.common import machine_info, make_env, shield_label
+
+__all__ = ["DEFAULT_EPISODES", "DEFAULT_TIMESTEPS", "main", "measure_env_rate", "run_demo"]
+
+ENV_ID = "safe_env/MobileManipulatorApproach-v0"
+#: PPO steps per training run of the default budget (two runs).
+DEFAULT_TIMESTEPS = 75_000
+#: Evaluation episodes per (policy, shield setting) of the default budget.
+DEFAULT_EPISODES = 20
+#: First evaluation seed: far from the training seeds (seed + env rank).
+EVAL_SEED = 1000
+
+
+def measure_env_rate(
+    env_id: str, shield: str | None, steps: int = 500, seed: int = 0
+) -> dict[str, Any]:
+    """Steps per second of ``env.step`` with the GoalPlanner driving (episodes restart as needed).
+
+    Returns:
+        ``{"shield", "steps", "steps_per_s"}`` plus the shield's statistics when shielded.
+    """
+    from safe_env.planners import GoalPlanner
+    from training.common import shield_summary
+
+    env = make_env(env_id, shield=shield)
+    try:
+        obs, _ = env.reset(seed=seed)
+        planner = GoalPlanner(env)
+        elapsed = 0.0
+        for _ in range(steps):
+            action, _ = planner.predict(obs)
+            t0 = time.perf_counter()
+            obs, _, terminated, truncated, _ = env.step(action)
+            elapsed += time.perf_counter() - t0
+            if terminated or truncated:
+                obs, _ = env.reset()
+        stats = shield_summary(env)
+    finally:
+        env.close()
+    return {
+        "shield": shield_label(shield),
+        "steps": steps,
+        "steps_per_s": steps / elapsed if elapsed > 0 else float("nan"),
+        "shield_stats": stats,
+    }
+
+
+def run_demo(
+    timesteps: int = DEFAULT_TIMESTEPS,
+    episodes: int = DEFAULT_EPISODES,
+    seed: int = 0,
+    shield: str = "rdcbf",
+    env_id: str = ENV_ID,
+    runs_root: str | Path = "runs",
+    reports_root: str | Path = "reports",
+    video: bool = True,
+    progress: bool = True,
+    command: Sequence[str] | None = None,
+) -> Path:
+    """Train, evaluate, print the table; returns the path of ``report.md``."""
+    from training import report
+    from training.evaluate import evaluate, load_run, planner_spec
+    from training.train import resolve_config, train
+
+    start = time.perf_counter()
+    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+    machine = machine_info()
+    print(f"machine: {machine['cpu']}, {machine['cores']} cores; {machine['versions']}")
+    print(f"environment: {env_id}")
+    for setting in (None, shield):
+        rate = measure_env_rate(env_id, setting)
+        extra = ""
+        stats = rate["shield_stats"]
+        if stats:
+            extra = (
+                f" (filter p50 {stats.get('filter_us_p50', float('nan')):.0f} µs, "
+                f"p99 {stats.get('filter_us_p99', float('nan')):.0f} µs)"
+            )
+        print(f"  env steps/s, shield {rate['shield']}: {rate['steps_per_s']:.0f}{extra}")
+
+    run_root = Path(runs_root) / f"demo_{stamp}"
+    timings: dict[str, float] = {}
+    run_dirs: dict[str, Path] = {}
+    for setting in (shield, None):
+        label = shield_label(setting)
+        config = resolve_config(env_id, seed=seed, shield=label, n_timesteps=timesteps)
+        print(f"\ntraining PPO, shield {label}: {timesteps} steps, {config['n_envs']} envs")
+        t0 = time.perf_counter()
+        result = train(
+            config,
+            run_root / f"ppo_{label}",
+            progress_bar=progress,
+            command=command,
+        )
+        timings[f"train_{label}"] = time.perf_counter() - t0
+        run_dirs[label] = result.run_dir
+        print(
+            f"  {result.timesteps} steps in {result.wall_seconds:.0f} s "
+            f"({result.steps_per_second:.0f} steps/s): {result.run_dir}"
+        )
+
+    specs = [
+        load_run(run_dirs[shield], name=f"PPO trained with {shield}"),
+        load_run(run_dirs["none"], name="PPO trained without shield"),
+        planner_spec("goal", env_id, name="GoalPlanner"),
+    ]
+    print(f"\nevaluating {len(specs)} policies x 2 shield settings x {episodes} episodes")
+    t0 = time.perf_counter()
+    results, report_path = evaluate(
+        specs,
+        (None, shield),
+        episodes=episodes,
+        seed=EVAL_SEED,
+        out_dir=Path(reports_root) / f"demo_{stamp}",
+        video=video,
+        progress=progress,
+        command=command,
+    )
+    timings["evaluate"] = time.perf_counter() - t0
+    total = time.perf_counter() - start
+    print()
+    print(report.markdown_table([r.metrics() for r in results]))
+    print(
+        "\ntime: "
+        + ", ".join(f"{k} {v:.0f} s" for k, v in timings.items())
+        + f"; total {total / 60:.1f} min"
+    )
+    print(f"report: {report_path}")
+    return report_path
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The command-line interface of :func:`main`."""
+    p = argparse.ArgumentParser(
+        prog="python -m training.demo",
+        description="Train PPO with and without the RDCBF shield on scenario A and compare.",
+    )
+    p.add_argument(
+        "--timesteps", type=int, default=DEFAULT_TIMESTEPS, help="PPO steps per training run"
+    )
+    p.add_argument(
+        "--episodes", type=int, default=DEFAULT_EPISODES, help="evaluation episodes per row"
+    )
+    p.add_argument("--seed", type=int, default=0, help="training seed")
+    p.add_argument("--shield", default="rdcbf", help="shield variant to compare against none")
+    p.add_argument("--runs-root", default="runs")
+    p.add_argument("--reports-root", default="reports")
+    p.add_argument("--no-video", action="store_true")
+    p.add_argument("--no-progress", action="store_true")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> Path:
+    """Parse the command line and run :func:`run_demo`."""
+    import sys
+
+    from training.common import check_shield
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.timesteps < 1 or args.episodes < 1:
+        parser.error("--timesteps and --episodes must be >= 1")
+    try:
+        variant = check_shield(args.shield)
+    except ValueError as err:
+        parser.error(str(err))
+    if variant is None:
+        parser.error("--shield must name a shield variant to compare against no shield")
+    command = [sys.executable, "-m", "training.demo", *(argv if argv is not None else sys.argv[1:])]
+    return run_demo(
+        timesteps=args.timesteps,
+        episodes=args.episodes,
+        seed=args.seed,
+        shield=variant,
+        runs_root=args.runs_root,
+        reports_root=args.reports_root,
+        video=not args.no_video,
+        progress=not args.no_progress,
+        command=command,
+    )
+
+
+if __name__ == "__main__":
+    main()
