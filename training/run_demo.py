@@ -22,9 +22,9 @@ import time
 from collections.abc import Sequence
 from datetime import datetime
 from pathlib import Path
-from typing import Any
 
-from training.common import machine_info, make_env, shield_label
+from training.benchmark import measure_env_rate
+from training.common import machine_info, shield_label
 
 __all__ = ["DEFAULT_EPISODES", "DEFAULT_TIMESTEPS", "main", "measure_env_rate", "run_demo"]
 
@@ -35,40 +35,6 @@ DEFAULT_TIMESTEPS = 75_000
 DEFAULT_EPISODES = 20
 #: First evaluation seed: far from the training seeds (seed + env rank).
 EVAL_SEED = 1000
-
-
-def measure_env_rate(
-    env_id: str, shield: str | None, steps: int = 500, seed: int = 0
-) -> dict[str, Any]:
-    """Steps per second of ``env.step`` with the GoalPlanner driving (episodes restart as needed).
-
-    Returns:
-        ``{"shield", "steps", "steps_per_s"}`` plus the shield's statistics when shielded.
-    """
-    from safe_env.planners import GoalPlanner
-    from training.common import shield_summary
-
-    env = make_env(env_id, shield=shield)
-    try:
-        obs, _ = env.reset(seed=seed)
-        planner = GoalPlanner(env)
-        elapsed = 0.0
-        for _ in range(steps):
-            action, _ = planner.predict(obs)
-            t0 = time.perf_counter()
-            obs, _, terminated, truncated, _ = env.step(action)
-            elapsed += time.perf_counter() - t0
-            if terminated or truncated:
-                obs, _ = env.reset()
-        stats = shield_summary(env)
-    finally:
-        env.close()
-    return {
-        "shield": shield_label(shield),
-        "steps": steps,
-        "steps_per_s": steps / elapsed if elapsed > 0 else float("nan"),
-        "shield_stats": stats,
-    }
 
 
 def run_demo(

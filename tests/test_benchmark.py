@@ -1,0 +1,158 @@
+"""Benchmark: the numpy geometry of the Python reference filter against brute force, the Python
+filter against the native one on logged states, and a tiny run of the whole benchmark."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import training  # noqa: F401  (hides triton from torch under OSMesa: see training/__init__)
+from training import benchmark
+
+RNG_SEED = 1234
+#: Samples along the first segment of the brute-force minimisers (exact inner minimisation).
+BRUTE_SAMPLES = 4001
+
+
+def _brute_point_segment(p, a0, a1):
+    d = a1 - a0
+    t = np.clip(np.dot(p - a0, d) / max(np.dot(d, d), 1e-300), 0.0, 1.0)
+    r = a0 + t * d - p
+    return float(np.dot(r, r))
+
+
+def _brute_segment_segment(a0, a1, b0, b1):
+    s = np.linspace(0.0, 1.0, BRUTE_SAMPLES)
+    pts = a0 + s[:, None] * (a1 - a0)
+    return min(_brute_point_segment(p, b0, b1) for p in pts[:: max(1, BRUTE_SAMPLES // 400)]), pts
+
+
+def _brute_segment_rectangle(a0, a1, c, u, v, half):
+    s = np.linspace(0.0, 1.0, BRUTE_SAMPLES)
+    pts = a0 + s[:, None] * (a1 - a0)
+    rel = pts - c
+    x = np.clip(rel @ u, -half[0], half[0])
+    y = np.clip(rel @ v, -half[1], half[1])
+    closest = c + x[:, None] * u + y[:, None] * v
+    return float(np.min(np.sum((pts - closest) ** 2, axis=1)))
+
+
+def _random_frame(rng):
+    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    return q[:, 0], q[:, 1]
+
+
+def test_point_segment_matches_brute_force_and_handles_point_segments():
+    rng = np.random.default_rng(RNG_SEED)
+    n = 200
+    p, a0, a1 = rng.normal(size=(3, n, 3))
+    a1[:10] = a0[:10]  # degenerate segments
+    d2, xi, a = benchmark.point_segment(p, a0, a1)
+    expected = [_brute_point_segment(p[k], a0[k], a1[k]) for k in range(n)]
+    assert np.allclose(d2, expected, rtol=1e-12, atol=1e-14)
+    assert np.all((0.0 <= xi) & (xi <= 1.0)) and np.all(xi[:10] == 0.0)
+    assert np.allclose(np.sum((a - p) ** 2, axis=1), d2)
+
+
+def test_segment_segment_matches_brute_force_including_parallel_and_degenerate():
+    rng = np.random.default_rng(RNG_SEED + 1)
+    n = 60
+    a0, a1, b0, b1 = rng.normal(size=(4, n, 3))
+    b1[:8] = b0[:8] + 0.7 * (a1[:8] - a0[:8])  # parallel
+    # parallel and overlapping, 0.3 apart
+    perp = np.cross(a1[8:12] - a0[8:12], rng.normal(size=(4, 3)))
+    perp *= 0.3 / np.linalg.norm(perp, axis=1, keepdims=True)
+    b0[8:12] = a0[8:12] + perp
+    b1[8:12] = a1[8:12] + perp
+    a1[12:16] = a0[12:16]  # first segment a point
+    b1[16:20] = b0[16:20]  # second segment a point
+    d2, s, a, b = benchmark.segment_segment(a0, a1, b0, b1)
+    for k in range(n):
+        brute, _ = _brute_segment_segment(a0[k], a1[k], b0[k], b1[k])
+        # The sampled minimum is an upper bound that the exact one undercuts by at most the
+        # sampling error.
+        assert d2[k] <= brute + 1e-12, k
+        assert d2[k] >= brute - 2e-4, k
+    assert np.allclose(np.sum((a - b) ** 2, axis=1), d2)
+    assert np.allclose(d2[8:12], 0.09)
+    assert np.all((0.0 <= s) & (s <= 1.0))
+
+
+def test_segment_rectangle_matches_brute_force_and_finds_crossings():
+    rng = np.random.default_rng(RNG_SEED + 2)
+    n = 80
+    a0, a1 = rng.normal(size=(2, n, 3))
+    center = rng.normal(size=(n, 3)) * 0.3
+    frames = [_random_frame(rng) for _ in range(n)]
+    u = np.array([f[0] for f in frames])
+    v = np.array([f[1] for f in frames])
+    half = rng.uniform(0.1, 0.8, size=(n, 2))
+    # Force crossings: segments through the rectangle's center along its normal.
+    normal = np.cross(u[:10], v[:10])
+    a0[:10] = center[:10] - normal
+    a1[:10] = center[:10] + normal
+    d2, xi, a, b = benchmark.segment_rectangle(a0, a1, center, u, v, half)
+    for k in range(n):
+        brute = _brute_segment_rectangle(a0[k], a1[k], center[k], u[k], v[k], half[k])
+        assert d2[k] <= brute + 1e-12, k
+        assert d2[k] >= brute - 2e-4, k
+    assert np.all(d2[:10] == 0.0) and np.allclose(xi[:10], 0.5)
+    assert np.allclose(np.sum((a - b) ** 2, axis=1), d2)
+    rel = b - center
+    assert np.all(np.abs(np.einsum("ij,ij->i", rel, u)) <= half[:, 0] + 1e-12)
+    assert np.all(np.abs(np.einsum("ij,ij->i", rel, v)) <= half[:, 1] + 1e-12)
+
+
+def _shield_available() -> bool:
+    try:
+        import safe_env.shield  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+needs_shield = pytest.mark.skipif(not _shield_available(), reason="safe_env.shield has not landed")
+
+
+@needs_shield
+@pytest.mark.parametrize("scenario", ["A", "B"])
+def test_python_filter_agrees_with_the_native_filter(scenario):
+    env_id = benchmark.SCENARIOS[scenario]
+    log = benchmark.log_states(env_id, steps=40, seed=2)
+    result = benchmark.compare_filters(env_id, log, repeats=1)
+    assert result["steps"] == 40
+    assert result["max_abs_du"] < 1e-4, result
+    assert result["max_abs_dh_min"] < 1e-9, result
+    for key in ("rust_step", "rust_with_conversion", "python"):
+        assert result[key]["p99_us"] >= result[key]["p50_us"] > 0.0
+
+
+@needs_shield
+def test_tiny_benchmark_runs_and_prints_ratios(capsys):
+    result = benchmark.main(
+        [
+            "--scenarios",
+            "A",
+            "--env-steps",
+            "30",
+            "--filter-steps",
+            "10",
+            "--repeats",
+            "1",
+            "--no-progress",
+        ]
+    )
+    out = capsys.readouterr().out
+    assert "machine:" in out and "| A |" in out and "Python / Rust" in out
+    s = result["scenarios"]["A"]
+    for v in s["env_steps_per_s"].values():
+        assert math.isfinite(v) and v > 0.0
+    assert math.isfinite(s["filters"]["ratio_python_over_rust_p50"])
+
+
+def test_cli_rejects_unknown_scenarios(capsys):
+    with pytest.raises(SystemExit):
+        benchmark.main(["--scenarios", "A,C"])
+    assert "unknown scenarios ['C']" in capsys.readouterr().err
