@@ -236,8 +236,10 @@ class PythonRDCBF:
     """The RDCBF filter in plain Python: numpy, MuJoCo's kinematics and clarabel.
 
     It builds the same constraints as the native filter (``safe_env._rdcbf.Filter``): obstacle
-    barriers ``h = D(L_i(q + T qdot), p_j + T v_j) - R²`` for the capsule-obstacle pairs that
-    pass the bounding-sphere test and lie within the activation distance, self-collision pairs,
+    barriers ``h = min(D(L_i(q + T_r qdot), p_j), D(L_i(q + T_r qdot), p_j + T v_j)) - R²`` (the
+    obstacle at its measured and its predicted position; ``T_r`` is ``robot_horizon``) for the
+    capsule-obstacle pairs that pass the bounding-sphere test and lie within the activation
+    distance, self-collision pairs,
     the floor and the joint limits, each with the variant's ``phi``; then solves
     ``min |u - u_nom|²`` subject to ``dh/dq u >= -phi`` and the velocity bounds with clarabel,
     falling back to the slack-relaxed QP and then to braking. The disturbance observer is the
@@ -357,6 +359,49 @@ class PythonRDCBF:
             rows[k] = w[k] @ self.jacp[:, self.vadr]
         return rows
 
+    def _closest(
+        self,
+        obstacles: Sequence[Any],
+        seg0: FloatArray,
+        seg1: FloatArray,
+        ci: NDArray[np.intp],
+        cj: NDArray[np.intp],
+        centres: FloatArray,
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Squared distance and closest points of capsule ``ci[k]`` and obstacle ``cj[k]`` with
+        the obstacles centred at ``centres``, one batch per obstacle type."""
+        d2 = np.zeros(len(ci))
+        on_seg = np.zeros((len(ci), 3))
+        on_obs = np.zeros((len(ci), 3))
+        kinds = np.array([o.type for o in obstacles])[cj]
+        for kind in ("sphere", "capsule", "box"):
+            sel = np.nonzero(kinds == kind)[0]
+            if not len(sel):
+                continue
+            i, j = ci[sel], cj[sel]
+            c = centres[j]
+            if kind == "sphere":
+                res_d2, _, a = point_segment(c, seg0[i], seg1[i])
+                b = c
+            elif kind == "capsule":
+                axis = np.array([obstacles[k].rotation[:, 2] * obstacles[k].size[0] for k in j])
+                res_d2, _, a, b = segment_segment(seg0[i], seg1[i], c - axis, c + axis)
+            else:
+                u_ax = np.zeros((len(j), 3))
+                v_ax = np.zeros((len(j), 3))
+                half = np.zeros((len(j), 2))
+                for n, k in enumerate(j):
+                    cub = self._cuboid(int(k), np.asarray(obstacles[k].size))
+                    rot = np.asarray(obstacles[k].rotation)
+                    u_ax[n] = rot[:, cub.axes[0]]
+                    v_ax[n] = rot[:, cub.axes[1]]
+                    half[n] = cub.half
+                res_d2, _, a, b = segment_rectangle(seg0[i], seg1[i], c, u_ax, v_ax, half)
+            d2[sel] = res_d2
+            on_seg[sel] = a
+            on_obs[sel] = b
+        return d2, on_seg, on_obs
+
     def constraints(
         self, q: FloatArray, qdot: FloatArray, obstacles: Sequence[Any]
     ) -> tuple[FloatArray, FloatArray, float]:
@@ -364,7 +409,8 @@ class PythonRDCBF:
         obstacle ``h`` among the evaluated pairs."""
         p = self.p
         horizon = p["horizon"] if self.dynamic else 0.0
-        q_pred = q + horizon * qdot
+        robot_horizon = p.get("robot_horizon", p["horizon"]) if self.dynamic else 0.0
+        q_pred = q + robot_horizon * qdot
         d = self.data
         d.qpos[self.qadr] = q_pred
         mujoco.mj_kinematics(self.model, d)
@@ -379,7 +425,6 @@ class PythonRDCBF:
 
         n_obs = len(obstacles)
         if n_obs:
-            kinds = [o.type for o in obstacles]
             pos = np.array([o.position for o in obstacles], dtype=np.float64)
             vel = np.array([o.velocity for o in obstacles], dtype=np.float64)
             offset = vel * horizon
@@ -394,7 +439,9 @@ class PythonRDCBF:
                 else:
                     radius[j] = self._cuboid(j, np.asarray(o.size)).r_e
                     bound[j] = float(np.linalg.norm(o.size))
-            centre = pos + offset
+            # One sphere around each obstacle at its measured and its predicted position.
+            centre = pos + 0.5 * offset
+            bound = bound + 0.5 * np.linalg.norm(offset, axis=1)
             eps_v = p["eps_v_abs"] + p["eps_v_rel"] * np.linalg.norm(vel, axis=1)
             mid = 0.5 * (seg0 + seg1)
             reach = 0.5 * np.linalg.norm(seg1 - seg0, axis=1) + self.cap_r
@@ -405,39 +452,15 @@ class PythonRDCBF:
                 - bound[None, :]
             )
             ci, cj = np.nonzero(gap <= p["activation_distance"])
-            d2 = np.zeros(len(ci))
-            on_seg = np.zeros((len(ci), 3))
-            on_obs = np.zeros((len(ci), 3))
-            kinds_arr = np.array(kinds)
-            for kind in ("sphere", "capsule", "box"):
-                sel = np.nonzero(kinds_arr[cj] == kind)[0]
-                if not len(sel):
-                    continue
-                i, j = ci[sel], cj[sel]
-                if kind == "sphere":
-                    res_d2, _, a = point_segment(centre[j], seg0[i], seg1[i])
-                    b = centre[j]
-                elif kind == "capsule":
-                    axis = np.array([obstacles[k].rotation[:, 2] * obstacles[k].size[0] for k in j])
-                    res_d2, _, a, b = segment_segment(
-                        seg0[i], seg1[i], centre[j] - axis, centre[j] + axis
-                    )
-                else:
-                    u_ax = np.zeros((len(j), 3))
-                    v_ax = np.zeros((len(j), 3))
-                    half = np.zeros((len(j), 2))
-                    for n, k in enumerate(j):
-                        cub = self._cuboid(int(k), np.asarray(obstacles[k].size))
-                        rot = np.asarray(obstacles[k].rotation)
-                        u_ax[n] = rot[:, cub.axes[0]]
-                        v_ax[n] = rot[:, cub.axes[1]]
-                        half[n] = cub.half
-                    res_d2, _, a, b = segment_rectangle(
-                        seg0[i], seg1[i], centre[j], u_ax, v_ax, half
-                    )
-                d2[sel] = res_d2
-                on_seg[sel] = a
-                on_obs[sel] = b
+            # The barrier holds at the measured position and at the predicted one: the smaller
+            # distance of the two counts.
+            d2, on_seg, on_obs = self._closest(obstacles, seg0, seg1, ci, cj, pos)
+            if horizon > 0.0:
+                ahead = self._closest(obstacles, seg0, seg1, ci, cj, pos + offset)
+                closer = ahead[0] < d2
+                d2 = np.where(closer, ahead[0], d2)
+                on_seg = np.where(closer[:, None], ahead[1], on_seg)
+                on_obs = np.where(closer[:, None], ahead[2], on_obs)
             big_r = self.cap_r[ci] + radius[cj] + p["margin"]
             h = d2 - big_r**2
             if len(h):
@@ -635,13 +658,13 @@ def compare_filters(
     """Replay ``log`` through the native filter and :class:`PythonRDCBF`; time and compare."""
     from safe_env import filter as native
 
-    params = native.make_params("rdcbf", dict(shield_params or {}))
-    env = make_env(env_id)
+    env = make_env(env_id, shield="rdcbf", shield_params=shield_params)
     try:
-        u = env.unwrapped
-        desc = u.robot_description
-        rust = native.make_filter(desc, params)
-        py = PythonRDCBF(u, params.to_dict(), rust.self_pairs)
+        wrapper = find_shield(env)
+        # The shield's own filter: the parameters include the bounds it derived from the scenario.
+        rust = wrapper.filter
+        py = PythonRDCBF(env.unwrapped, rust.params.to_dict(), rust.self_pairs)
+        exact = bool(wrapper.exact_cuboids)
         rust_step, rust_total, py_total, py_barrier, py_qp = [], [], [], [], []
         du: list[float] = []
         dh: list[float] = []
@@ -654,9 +677,9 @@ def compare_filters(
                     rust.reset()
                     py.reset()
                 t0 = time.perf_counter()
-                obstacles = native.obstacles_from_states(s.obstacles)
+                obstacles = native.obstacles_from_states(s.obstacles, exact)
                 t1 = time.perf_counter()
-                u_rust, report = rust.step(s.q, s.qdot, s.u_nom, obstacles, s.dt)
+                u_rust, report = rust.step(s.q, s.qdot, s.u_nom, s.dt, obstacles)
                 t2 = time.perf_counter()
                 u_py, info = py.step(s.q, s.qdot, s.u_nom, s.obstacles, s.dt)
                 t3 = time.perf_counter()
@@ -686,6 +709,7 @@ def compare_filters(
         "median_abs_du": float(np.median(du)) if du else math.nan,
         "max_abs_dh_min": float(np.max(dh)) if dh else math.nan,
         "python_statuses": statuses,
+        "shield_params": rust.params.to_dict(),
     }
     result["ratio_python_over_rust_p50"] = (
         result["python"]["p50_us"] / result["rust_step"]["p50_us"]
@@ -694,6 +718,22 @@ def compare_filters(
         result["python"]["p50_us"] / result["rust_with_conversion"]["p50_us"]
     )
     return result
+
+
+def find_shield(env: Any) -> Any:
+    """The ``safe_env.shield.ShieldWrapper`` inside a wrapper stack.
+
+    Raises:
+        ValueError: when the environment is not shielded.
+    """
+    from safe_env.shield import ShieldWrapper
+
+    layer = env
+    while layer is not None:
+        if isinstance(layer, ShieldWrapper):
+            return layer
+        layer = getattr(layer, "env", None)
+    raise ValueError("the environment has no ShieldWrapper")
 
 
 def _get(report: Any, key: str) -> Any:
