@@ -97,6 +97,23 @@ impl Rectangle {
     }
 }
 
+/// Newton steps for the polar factor: from `1e-6` off SO(3), the error goes 1e-12, 1e-24, then
+/// rounding.
+const POLAR_NEWTON_STEPS: usize = 4;
+
+/// The rotation closest to `m` (its orthogonal polar factor), for `m` near SO(3).
+fn polar_rotation(m: Matrix3) -> Matrix3 {
+    let mut r = m;
+    for _ in 0..POLAR_NEWTON_STEPS {
+        match r.try_inverse() {
+            Some(inverse) => r = (r + inverse.transpose()) * 0.5,
+            // Unreachable for a matrix that passed the orthonormality check.
+            None => break,
+        }
+    }
+    r
+}
+
 /// A solid box: `center + rotation * local` with `|local_k| <= half_extents[k]`.
 /// The columns of `rotation` are the box axes in world coordinates.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -140,8 +157,12 @@ impl Cuboid {
                 ),
             });
         }
-        // Project onto SO(3) so that downstream code can rely on exact orthonormality.
-        let rotation = Rotation3::from_matrix_eps(&rotation, 1e-12, 20, Rotation3::identity());
+        // Project onto SO(3) so that downstream code can rely on exact orthonormality. Newton's
+        // iteration for the polar factor, R <- (R + R⁻ᵀ) / 2, starts from the input (within
+        // ORTHONORMAL_TOLERANCE of SO(3)) and squares the error each step, so it keeps the
+        // caller's rotation to rounding. (An iterative fit started from the identity stopped
+        // 1e-7 away for rotations near pi.)
+        let rotation = Rotation3::from_matrix_unchecked(polar_rotation(rotation));
         Ok(Self {
             center,
             rotation,
@@ -227,6 +248,21 @@ mod tests {
                 assert!((local[k].abs() - c.half_extents[k]).abs() < 1e-12);
             }
         }
+    }
+
+    #[test]
+    fn cuboid_new_keeps_rotations_near_pi() {
+        // Regression: the SO(3) projection used to move a 3.1 rad rotation by 1.5e-7.
+        for (r, p, y) in [(3.1, 0.0, 0.0), (2.5, -1.0, 3.0), (0.1, 0.2, 0.3)] {
+            let rot = Rotation3::from_euler_angles(r, p, y);
+            let c = Cuboid::new(Point3::origin(), *rot.matrix(), Vector3::repeat(1.0)).unwrap();
+            assert!((c.rotation.matrix() - rot.matrix()).norm() < 1e-15);
+        }
+        // A slightly non-orthonormal input comes out orthonormal.
+        let m = Rotation3::from_euler_angles(3.0, 0.5, -2.0).matrix() * (1.0 + 2e-7);
+        let c = Cuboid::new(Point3::origin(), m, Vector3::repeat(1.0)).unwrap();
+        let rt_r = c.rotation.matrix().transpose() * c.rotation.matrix();
+        assert!((rt_r - Matrix3::identity()).norm() < 1e-15);
     }
 
     #[test]
