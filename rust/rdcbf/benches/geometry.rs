@@ -118,6 +118,19 @@ fn geometry(c: &mut Criterion) {
         &cuboids,
         |((p0, p1), cuboid, _)| closest_points_segment_cuboid(p0, p1, cuboid).d2,
     );
+    // For comparison: the naive exact answer, six independent segment-rectangle queries.
+    per_call(
+        c,
+        "segment_cuboid_six_faces",
+        &cuboids,
+        |((p0, p1), cuboid, _)| {
+            cuboid
+                .faces()
+                .iter()
+                .map(|f| closest_points_segment_rectangle(p0, p1, f).d2)
+                .fold(Real::INFINITY, Real::min)
+        },
+    );
     per_call(
         c,
         "segment_cuboid_bounding",
@@ -129,7 +142,7 @@ fn geometry(c: &mut Criterion) {
     });
     per_call(
         c,
-        "segment_segment_with_gradient",
+        "segment_segment+gradient",
         &segments,
         |((a0, a1), (b0, b1))| {
             let r = closest_points_segment_segment(a0, a1, b0, b1);
