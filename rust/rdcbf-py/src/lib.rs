@@ -5,9 +5,14 @@
 
 use pyo3::prelude::*;
 
+mod convert;
+mod errors;
+mod geometry;
+
 /// The native module `safe_env._rdcbf`.
 #[pymodule]
 fn _rdcbf(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    geometry::register(m)?;
     Ok(())
 }
