@@ -9,5 +9,6 @@
 pub mod error;
 pub mod geometry;
 pub mod math;
+pub mod qp;
 
 pub use error::{RdcbfError, Result};
