@@ -11,5 +11,6 @@ pub mod geometry;
 pub mod kinematics;
 pub mod math;
 pub mod observer;
+pub mod qp;
 
 pub use error::{RdcbfError, Result};
