@@ -3,7 +3,7 @@
 
 use numpy::{PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3, PyUntypedArrayMethods};
 use pyo3::prelude::*;
-use rdcbf::math::{Matrix3, Point3, Vector3};
+use rdcbf::math::{Matrix3, Point3, Vector3, VectorN, NDOF};
 
 use crate::errors::invalid;
 
@@ -123,4 +123,10 @@ pub fn mat3(m: &[[f64; 3]; 3]) -> Matrix3 {
     Matrix3::new(
         m[0][0], m[0][1], m[0][2], m[1][0], m[1][1], m[1][2], m[2][0], m[2][1], m[2][2],
     )
+}
+
+/// A joint-space vector (length NDOF) from Python, checked for shape and finiteness.
+pub fn q_vector(name: &str, array: &PyReadonlyArray1<'_, f64>) -> PyResult<VectorN> {
+    let v = vector(name, array, Some(NDOF))?;
+    Ok(VectorN::from_column_slice(&v))
 }

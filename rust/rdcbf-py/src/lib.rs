@@ -8,11 +8,17 @@ use pyo3::prelude::*;
 mod convert;
 mod errors;
 mod geometry;
+mod kinematics;
+mod obstacles;
+mod params;
 
 /// The native module `safe_env._rdcbf`.
 #[pymodule]
 fn _rdcbf(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     geometry::register(m)?;
+    m.add_class::<kinematics::PyRobotModel>()?;
+    m.add_class::<params::PyFilterParams>()?;
+    m.add_class::<obstacles::PyObstacle>()?;
     Ok(())
 }

@@ -6,11 +6,15 @@
 //! fallback. The Python binding lives in the `rdcbf-py` crate beside this one.
 #![deny(missing_docs)]
 
+pub mod barrier;
 pub mod error;
+pub mod filter;
 pub mod geometry;
 pub mod kinematics;
 pub mod math;
 pub mod observer;
+pub mod obstacle;
+pub mod params;
 pub mod qp;
 
 pub use error::{RdcbfError, Result};

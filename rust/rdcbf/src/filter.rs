@@ -1,0 +1,490 @@
+//! The RDCBF safety filter: owns the robot model, the observer and the solver workspaces, and
+//! turns a nominal command into the closest command that keeps every barrier.
+
+use crate::barrier::{add_point_gradient, phi};
+use crate::error::{ensure_all_finite, ensure_finite, RdcbfError, Result};
+use crate::kinematics::{FkState, RobotModel};
+use crate::math::{Point3, Real, Vector3, VectorN, NDOF};
+use crate::observer::DisturbanceObserver;
+use crate::obstacle::Obstacle;
+use crate::params::FilterParams;
+use crate::qp::{Constraints, QpOutcome, QpSettings, QpSolver};
+
+/// Limits of the robot that the filter enforces besides obstacles.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Limits {
+    /// Lower command bound (the actuators' ctrlrange).
+    pub velocity_lo: VectorN,
+    /// Upper command bound.
+    pub velocity_hi: VectorN,
+    /// Joint position range per degree of freedom, `None` for unlimited joints.
+    pub position: [Option<(Real, Real)>; NDOF],
+    /// Optional box `[x_min, x_max, y_min, y_max]` the base (dofs 0 and 1) must stay in.
+    pub workspace: Option<[Real; 4]>,
+}
+
+impl Limits {
+    /// Velocity bounds only.
+    pub fn velocity(lo: VectorN, hi: VectorN) -> Self {
+        Self {
+            velocity_lo: lo,
+            velocity_hi: hi,
+            position: [None; NDOF],
+            workspace: None,
+        }
+    }
+
+    fn validate(&self) -> Result<()> {
+        ensure_all_finite("velocity_lo", self.velocity_lo.iter())?;
+        ensure_all_finite("velocity_hi", self.velocity_hi.iter())?;
+        for k in 0..NDOF {
+            if self.velocity_lo[k] > self.velocity_hi[k] {
+                return Err(RdcbfError::InvalidArgument {
+                    name: "velocity_lo",
+                    reason: format!(
+                        "must not exceed velocity_hi, got {} > {} at dof {k}",
+                        self.velocity_lo[k], self.velocity_hi[k]
+                    ),
+                });
+            }
+            if let Some((lo, hi)) = self.position[k] {
+                if !(lo.is_finite() && hi.is_finite() && lo < hi) {
+                    return Err(RdcbfError::InvalidArgument {
+                        name: "position",
+                        reason: format!("need finite lo < hi, got ({lo}, {hi}) at dof {k}"),
+                    });
+                }
+            }
+        }
+        if let Some(w) = self.workspace {
+            if !(w.iter().all(|v| v.is_finite()) && w[0] < w[1] && w[2] < w[3]) {
+                return Err(RdcbfError::InvalidArgument {
+                    name: "workspace",
+                    reason: format!("need finite x_min < x_max, y_min < y_max, got {w:?}"),
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// How the filter's answer was obtained.
+pub type Outcome = QpOutcome;
+
+/// What one filter step did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Report {
+    /// Which stage of the QP chain produced the command.
+    pub outcome: Outcome,
+    /// Whether `u_safe` differs from `u_nom` by more than the intervention tolerance.
+    pub intervened: bool,
+    /// `|u_safe - u_nom|`.
+    pub correction: Real,
+    /// (capsule, obstacle) pairs considered.
+    pub n_candidates: usize,
+    /// Pairs whose distance was computed (they passed the bounding-sphere test).
+    pub n_evaluated: usize,
+    /// Rows in the QP (obstacle, self-collision, floor, limit and workspace barriers).
+    pub n_constraints: usize,
+    /// Constraints active at the solution.
+    pub n_active: usize,
+    /// The smallest obstacle barrier `h` among the evaluated pairs (m²; `+inf` if none).
+    pub h_min: Real,
+    /// The slack of the relaxed QP (0 unless `outcome` is `Relaxed`).
+    pub slack: Real,
+    /// Solver iterations.
+    pub iterations: usize,
+    /// The largest constraint violation of `u_safe`.
+    pub max_violation: Real,
+}
+
+/// Tags identify constraints across steps, for the solver's warm start.
+mod tag {
+    pub const OBSTACLE: u64 = 1 << 60;
+    pub const SELF: u64 = 2 << 60;
+    pub const FLOOR: u64 = 3 << 60;
+    pub const LIMIT: u64 = 4 << 60;
+    pub const WORKSPACE: u64 = 5 << 60;
+
+    pub fn pair(kind: u64, i: usize, j: usize) -> u64 {
+        kind | ((j as u64) << 24) | i as u64
+    }
+}
+
+/// The RDCBF safety filter.
+///
+/// # Example
+/// ```
+/// use rdcbf::filter::{Filter, Limits};
+/// use rdcbf::kinematics::ur5e_on_holonomic_base;
+/// use rdcbf::math::{Point3, Vector3, VectorN};
+/// use rdcbf::obstacle::Obstacle;
+/// use rdcbf::params::FilterParams;
+/// let limits = Limits::velocity(VectorN::repeat(-1.0), VectorN::repeat(1.0));
+/// let mut filter = Filter::new(ur5e_on_holonomic_base(), limits, FilterParams::default()).unwrap();
+/// // A sphere right ahead of the base, driving toward it.
+/// let ball = Obstacle::sphere(Point3::new(0.7, 0.0, 0.3), 0.1, Vector3::zeros()).unwrap();
+/// let mut u_nom = VectorN::zeros();
+/// u_nom[0] = 1.0;
+/// let (u, report) = filter.step(&VectorN::zeros(), &VectorN::zeros(), &u_nom, &[ball], 0.02).unwrap();
+/// assert!(report.intervened && u[0] < 1.0);
+/// ```
+pub struct Filter {
+    model: RobotModel,
+    limits: Limits,
+    params: FilterParams,
+    self_pairs: Vec<(usize, usize)>,
+    fk: FkState,
+    observer: DisturbanceObserver,
+    constraints: Constraints,
+    solver: QpSolver,
+    previous: Option<(VectorN, VectorN)>,
+}
+
+impl Filter {
+    /// A filter for `model` with the given limits and parameters; self-collision pairs are the
+    /// capsules on bodies more than two links apart.
+    ///
+    /// # Returns
+    /// `Err(InvalidArgument)` or `Err(Parameters)` when the parameters are out of their domain
+    /// or break the theorem's conditions, `Err(InvalidArgument)` for bad limits.
+    pub fn new(model: RobotModel, limits: Limits, params: FilterParams) -> Result<Self> {
+        let pairs = model.self_collision_pairs(2);
+        Self::with_self_pairs(model, limits, params, pairs)
+    }
+
+    /// As [`new`](Self::new), with an explicit list of self-collision capsule pairs.
+    pub fn with_self_pairs(
+        model: RobotModel,
+        limits: Limits,
+        params: FilterParams,
+        self_pairs: Vec<(usize, usize)>,
+    ) -> Result<Self> {
+        params.validate()?;
+        limits.validate()?;
+        let n = model.n_capsules();
+        if let Some(&(a, b)) = self_pairs
+            .iter()
+            .find(|(a, b)| *a >= n || *b >= n || a == b)
+        {
+            return Err(RdcbfError::InvalidArgument {
+                name: "self_pairs",
+                reason: format!("pair ({a}, {b}) is not two distinct capsules of {n}"),
+            });
+        }
+        let fk = FkState::new(&model);
+        let observer = DisturbanceObserver::new(params.alpha)?;
+        let capacity = 64 + n * 32 + self_pairs.len();
+        Ok(Self {
+            fk,
+            observer,
+            constraints: Constraints::with_capacity(capacity),
+            solver: QpSolver::with_capacity(capacity, QpSettings::default())?,
+            model,
+            limits,
+            params,
+            self_pairs,
+            previous: None,
+        })
+    }
+
+    /// The robot model.
+    pub fn model(&self) -> &RobotModel {
+        &self.model
+    }
+
+    /// The parameters.
+    pub fn params(&self) -> &FilterParams {
+        &self.params
+    }
+
+    /// The limits.
+    pub fn limits(&self) -> &Limits {
+        &self.limits
+    }
+
+    /// The self-collision pairs enforced.
+    pub fn self_pairs(&self) -> &[(usize, usize)] {
+        &self.self_pairs
+    }
+
+    /// The observer's current disturbance estimate.
+    pub fn disturbance_estimate(&self) -> &VectorN {
+        self.observer.estimate()
+    }
+
+    /// The constraints of the last step (`a . u >= b` rows).
+    pub fn constraints(&self) -> &Constraints {
+        &self.constraints
+    }
+
+    /// Forgets the previous step (observer estimate, warm start): call at episode start.
+    pub fn reset(&mut self) {
+        self.observer.reset();
+        self.solver.clear_warm_start();
+        self.previous = None;
+    }
+
+    /// One filter step.
+    ///
+    /// # Arguments
+    /// * `q`, `qdot` - measured joint positions and velocities.
+    /// * `u_nom` - the nominal command.
+    /// * `obstacles` - the latest obstacle measurements (same order every step).
+    /// * `dt` - time since the previous step (s), used by the observer.
+    ///
+    /// # Returns
+    /// The safe command (finite, inside the velocity bounds) and a [`Report`];
+    /// `Err(NonFinite)` / `Err(InvalidArgument)` naming the bad input.
+    pub fn step(
+        &mut self,
+        q: &VectorN,
+        qdot: &VectorN,
+        u_nom: &VectorN,
+        obstacles: &[Obstacle],
+        dt: Real,
+    ) -> Result<(VectorN, Report)> {
+        ensure_all_finite("q", q.iter())?;
+        ensure_all_finite("qdot", qdot.iter())?;
+        ensure_all_finite("u_nom", u_nom.iter())?;
+        ensure_finite("dt", dt)?;
+        if dt <= 0.0 {
+            return Err(RdcbfError::InvalidArgument {
+                name: "dt",
+                reason: format!("must be > 0, got {dt}"),
+            });
+        }
+        if let Some((q_prev, u_prev)) = self.previous {
+            self.observer.update(&q_prev, &u_prev, q, dt)?;
+        }
+        let (n_evaluated, h_min) = self.build_constraints(q, qdot, obstacles)?;
+        let result = self.solver.solve(
+            u_nom,
+            &self.constraints,
+            &self.limits.velocity_lo,
+            &self.limits.velocity_hi,
+        )?;
+        self.previous = Some((*q, result.u));
+        let correction = (result.u - u_nom).norm();
+        Ok((
+            result.u,
+            Report {
+                outcome: result.outcome,
+                intervened: correction > self.params.intervention_tolerance,
+                correction,
+                n_candidates: obstacles.len() * self.model.n_capsules(),
+                n_evaluated,
+                n_constraints: self.constraints.len(),
+                n_active: result.n_active,
+                h_min,
+                slack: result.slack,
+                iterations: result.iterations,
+                max_violation: result.max_violation,
+            },
+        ))
+    }
+
+    /// Fills [`constraints`](Self::constraints) for the state `(q, qdot)` and `obstacles`
+    /// (the barrier half of [`step`](Self::step), public for benchmarks and diagnostics).
+    ///
+    /// # Returns
+    /// The number of evaluated obstacle pairs and the smallest obstacle `h`.
+    pub fn build_constraints(
+        &mut self,
+        q: &VectorN,
+        qdot: &VectorN,
+        obstacles: &[Obstacle],
+    ) -> Result<(usize, Real)> {
+        let p = self.params;
+        let horizon = if p.variant.dynamic() { p.horizon } else { 0.0 };
+        let q_pred = q + qdot * horizon;
+        self.model.forward(&q_pred, &mut self.fk)?;
+        let d_hat = *self.observer.estimate();
+        self.constraints.clear();
+        let (mut n_evaluated, mut h_min) = (0, Real::INFINITY);
+        let capsules = self.model.capsules();
+        let segments = self.fk.capsule_segments();
+
+        for (j, obs) in obstacles.iter().enumerate() {
+            let offset = obs.velocity * horizon;
+            let (centre, radius) = obs.bounding_sphere();
+            let centre = centre + offset;
+            let eps_v = p.eps_v_abs + p.eps_v_rel * obs.velocity.norm();
+            let dh_dp_scale = p.margin + obs.safe_distance;
+            for (i, cap) in capsules.iter().enumerate() {
+                let [a0, a1] = segments[i];
+                let reach = 0.5 * (a1 - a0).norm() + cap.radius + dh_dp_scale;
+                let gap = (nalgebra::center(&a0, &a1) - centre).norm() - reach - radius;
+                if gap > p.activation_distance {
+                    continue;
+                }
+                n_evaluated += 1;
+                let res = obs.closest_to_segment(&a0, &a1, &offset);
+                let big_r = cap.radius + obs.radius() + dh_dp_scale;
+                let h = res.d2 - big_r * big_r;
+                h_min = h_min.min(h);
+                if res.d2.sqrt() - big_r > p.activation_distance {
+                    continue;
+                }
+                let w: Vector3 = (res.point_on_segment - res.point_on_shape) * 2.0;
+                let mut dh_dq = VectorN::zeros();
+                add_point_gradient(
+                    &self.model,
+                    &self.fk,
+                    cap.body,
+                    &res.point_on_segment,
+                    &w,
+                    &mut dh_dq,
+                );
+                let dh_dp = -w;
+                let phi = phi(&p, h, &dh_dq, Some((&dh_dp, &obs.velocity, eps_v)), &d_hat);
+                push_row(
+                    &mut self.constraints,
+                    p.min_row_norm,
+                    &dh_dq,
+                    phi,
+                    tag::pair(tag::OBSTACLE, i, j),
+                    true,
+                );
+            }
+        }
+
+        if p.self_collision {
+            for (k, &(i, j)) in self.self_pairs.iter().enumerate() {
+                let ([a0, a1], [b0, b1]) = (segments[i], segments[j]);
+                let res = crate::geometry::closest_points_segment_segment(&a0, &a1, &b0, &b1);
+                let big_r = capsules[i].radius + capsules[j].radius + p.self_margin;
+                if res.d2.sqrt() - big_r > p.activation_distance {
+                    continue;
+                }
+                let h = res.d2 - big_r * big_r;
+                let w: Vector3 = (res.point_a - res.point_b) * 2.0;
+                let mut dh_dq = VectorN::zeros();
+                add_point_gradient(
+                    &self.model,
+                    &self.fk,
+                    capsules[i].body,
+                    &res.point_a,
+                    &w,
+                    &mut dh_dq,
+                );
+                add_point_gradient(
+                    &self.model,
+                    &self.fk,
+                    capsules[j].body,
+                    &res.point_b,
+                    &(-w),
+                    &mut dh_dq,
+                );
+                let phi = phi(&p, h, &dh_dq, None, &d_hat);
+                push_row(
+                    &mut self.constraints,
+                    p.min_row_norm,
+                    &dh_dq,
+                    phi,
+                    tag::pair(tag::SELF, k, 0),
+                    false,
+                );
+            }
+        }
+
+        if p.floor {
+            for (i, cap) in capsules.iter().enumerate() {
+                let [a0, a1] = segments[i];
+                let low: Point3 = if a0.z <= a1.z { a0 } else { a1 };
+                let h = low.z - cap.radius - p.floor_margin;
+                if h > p.activation_distance {
+                    continue;
+                }
+                let mut dh_dq = VectorN::zeros();
+                add_point_gradient(
+                    &self.model,
+                    &self.fk,
+                    cap.body,
+                    &low,
+                    &Vector3::z(),
+                    &mut dh_dq,
+                );
+                let phi = phi(&p, h, &dh_dq, None, &d_hat);
+                push_row(
+                    &mut self.constraints,
+                    p.min_row_norm,
+                    &dh_dq,
+                    phi,
+                    tag::pair(tag::FLOOR, i, 0),
+                    false,
+                );
+            }
+        }
+
+        if p.joint_limits {
+            for k in 0..NDOF {
+                if let Some((lo, hi)) = self.limits.position[k] {
+                    let mut e = VectorN::zeros();
+                    e[k] = 1.0;
+                    let phi_lo = phi(&p, q_pred[k] - lo, &e, None, &d_hat);
+                    push_row(
+                        &mut self.constraints,
+                        p.min_row_norm,
+                        &e,
+                        phi_lo,
+                        tag::pair(tag::LIMIT, k, 0),
+                        false,
+                    );
+                    let phi_hi = phi(&p, hi - q_pred[k], &(-e), None, &d_hat);
+                    push_row(
+                        &mut self.constraints,
+                        p.min_row_norm,
+                        &(-e),
+                        phi_hi,
+                        tag::pair(tag::LIMIT, k, 1),
+                        false,
+                    );
+                }
+            }
+        }
+
+        if let Some([x_min, x_max, y_min, y_max]) = self.limits.workspace {
+            for (k, lo, hi) in [(0, x_min, x_max), (1, y_min, y_max)] {
+                let mut e = VectorN::zeros();
+                e[k] = 1.0;
+                let phi_lo = phi(&p, q_pred[k] - lo, &e, None, &d_hat);
+                push_row(
+                    &mut self.constraints,
+                    p.min_row_norm,
+                    &e,
+                    phi_lo,
+                    tag::pair(tag::WORKSPACE, k, 0),
+                    false,
+                );
+                let phi_hi = phi(&p, hi - q_pred[k], &(-e), None, &d_hat);
+                push_row(
+                    &mut self.constraints,
+                    p.min_row_norm,
+                    &(-e),
+                    phi_hi,
+                    tag::pair(tag::WORKSPACE, k, 1),
+                    false,
+                );
+            }
+        }
+        Ok((n_evaluated, h_min))
+    }
+}
+
+/// Adds the row `dh/dq . u >= -phi`. A row whose gradient vanishes is a barrier `u` cannot
+/// affect: for obstacles (`keep_null`) it stays in when violated (`phi < 0`), which makes the QP
+/// infeasible and the relaxed QP reports the slack honestly; for self-collision, floor and limit
+/// barriers of links that cannot move in that direction it is dropped.
+fn push_row(
+    constraints: &mut Constraints,
+    min_row_norm: Real,
+    dh_dq: &VectorN,
+    phi: Real,
+    tag: u64,
+    keep_null: bool,
+) {
+    if dh_dq.norm() > min_row_norm || (keep_null && phi < 0.0) {
+        constraints.push(dh_dq, -phi, tag);
+    }
+}

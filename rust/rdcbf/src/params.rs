@@ -1,0 +1,295 @@
+//! The filter's parameters, their defaults (defined here, once) and the checks of the RDCBF
+//! theorem's conditions.
+
+use crate::error::{RdcbfError, Result};
+use crate::math::Real;
+
+/// Which barrier the filter enforces: the paper's method and its ablation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Variant {
+    /// Classic CBF: obstacles treated as static, no prediction, no `dh/dp` term.
+    Cbf,
+    /// Dynamic CBF: prediction over `horizon` and the `dh/dp v_hat` term.
+    Dcbf,
+    /// DCBF plus the disturbance-observer term.
+    R1cbf,
+    /// DCBF plus the velocity-error term.
+    R2cbf,
+    /// Both compensation terms: the paper's RDCBF.
+    Rdcbf,
+}
+
+impl Variant {
+    /// Every variant, in the paper's order.
+    pub const ALL: [Variant; 5] = [
+        Variant::Cbf,
+        Variant::Dcbf,
+        Variant::R1cbf,
+        Variant::R2cbf,
+        Variant::Rdcbf,
+    ];
+
+    /// The lower-case name (`"rdcbf"`, ...).
+    pub fn name(self) -> &'static str {
+        match self {
+            Variant::Cbf => "cbf",
+            Variant::Dcbf => "dcbf",
+            Variant::R1cbf => "r1cbf",
+            Variant::R2cbf => "r2cbf",
+            Variant::Rdcbf => "rdcbf",
+        }
+    }
+
+    /// Parses a lower-case name.
+    ///
+    /// # Example
+    /// ```
+    /// use rdcbf::params::Variant;
+    /// assert_eq!(Variant::from_name("rdcbf").unwrap(), Variant::Rdcbf);
+    /// assert!(Variant::from_name("mpc").is_err());
+    /// ```
+    pub fn from_name(name: &str) -> Result<Self> {
+        Self::ALL
+            .into_iter()
+            .find(|v| v.name() == name)
+            .ok_or_else(|| RdcbfError::InvalidArgument {
+                name: "variant",
+                reason: format!("must be one of cbf, dcbf, r1cbf, r2cbf, rdcbf, got {name:?}"),
+            })
+    }
+
+    /// Whether obstacles are predicted over the horizon and their velocity enters `phi`.
+    pub fn dynamic(self) -> bool {
+        self != Variant::Cbf
+    }
+
+    /// Whether the disturbance-observer term is included.
+    pub fn disturbance_term(self) -> bool {
+        matches!(self, Variant::R1cbf | Variant::Rdcbf)
+    }
+
+    /// Whether the velocity-error term is included.
+    pub fn velocity_error_term(self) -> bool {
+        matches!(self, Variant::R2cbf | Variant::Rdcbf)
+    }
+}
+
+/// Every tunable of the filter. [`FilterParams::default`] is the one place defaults live.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FilterParams {
+    /// The barrier enforced.
+    pub variant: Variant,
+    /// Class-K gain `gamma` (1/s): how fast `h` may decay toward 0.
+    pub gamma: Real,
+    /// Disturbance-observer gain `alpha` (1/s).
+    pub alpha: Real,
+    /// Weight `beta` of `h` in the theorem's candidate `beta h - |e_d|^2 / 2`.
+    pub beta: Real,
+    /// `mu` of the observer's error bound, `0 < mu < 2 alpha`.
+    pub mu: Real,
+    /// Bound `omega0` on `|d|` (rad/s or m/s, the command's units).
+    pub omega0: Real,
+    /// Bound `omega1` on `|d d/dt|`.
+    pub omega1: Real,
+    /// Absolute bound on the obstacle velocity error (m/s).
+    pub eps_v_abs: Real,
+    /// Velocity error bound relative to the measured speed: `eps_v = abs + rel |v_hat|`.
+    pub eps_v_rel: Real,
+    /// Prediction time `T` (s) of the dynamic safety function.
+    pub horizon: Real,
+    /// Distance (m) kept on top of the robot's and the obstacle's radii.
+    pub margin: Real,
+    /// Pairs farther apart than this (m, beyond the safe distance) are left out of the QP.
+    pub activation_distance: Real,
+    /// Whether self-collision constraints between non-adjacent links are enforced.
+    pub self_collision: bool,
+    /// Distance (m) kept between non-adjacent links.
+    pub self_margin: Real,
+    /// Whether link capsules are kept above the floor (`z = 0`).
+    pub floor: bool,
+    /// Distance (m) kept between link capsules and the floor.
+    pub floor_margin: Real,
+    /// Whether joint position limits are enforced as barriers.
+    pub joint_limits: bool,
+    /// Row-norm below which a constraint row is considered zero and dropped.
+    pub min_row_norm: Real,
+    /// `|u_safe - u_nom|` above which the filter reports that it intervened.
+    pub intervention_tolerance: Real,
+}
+
+impl Default for FilterParams {
+    fn default() -> Self {
+        Self {
+            variant: Variant::Rdcbf,
+            gamma: 5.0,
+            alpha: 40.0,
+            beta: 5.0,
+            mu: 10.0,
+            omega0: 1.0,
+            omega1: 2.0,
+            eps_v_abs: 0.02,
+            eps_v_rel: 0.7,
+            horizon: 0.1,
+            margin: 0.03,
+            activation_distance: 0.5,
+            self_collision: true,
+            self_margin: 0.01,
+            floor: true,
+            floor_margin: 0.02,
+            joint_limits: true,
+            min_row_norm: 1e-12,
+            intervention_tolerance: 1e-6,
+        }
+    }
+}
+
+fn positive(name: &'static str, v: Real) -> Result<()> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(RdcbfError::InvalidArgument {
+            name,
+            reason: format!("must be finite and > 0, got {v}"),
+        })
+    }
+}
+
+fn non_negative(name: &'static str, v: Real) -> Result<()> {
+    if v.is_finite() && v >= 0.0 {
+        Ok(())
+    } else {
+        Err(RdcbfError::InvalidArgument {
+            name,
+            reason: format!("must be finite and >= 0, got {v}"),
+        })
+    }
+}
+
+impl FilterParams {
+    /// The defaults with another variant.
+    pub fn for_variant(variant: Variant) -> Self {
+        Self {
+            variant,
+            ..Self::default()
+        }
+    }
+
+    /// `4 alpha - 2 mu - 2 gamma`, the denominator of the disturbance term (> 0 when valid).
+    pub fn chi_denominator(&self) -> Real {
+        4.0 * self.alpha - 2.0 * self.mu - 2.0 * self.gamma
+    }
+
+    /// The smallest initial `h` a pair can have when it enters the QP: pairs are activated at
+    /// `activation_distance` beyond their safe distance `R >= margin`, so
+    /// `h0 >= (margin + a)^2 - margin^2`.
+    pub fn activation_h0(&self) -> Real {
+        let (m, a) = (self.margin, self.activation_distance);
+        (m + a).powi(2) - m * m
+    }
+
+    /// Checks domains and, for the variants with the disturbance term, the theorem's
+    /// conditions: `alpha > (gamma + mu) / 2`, `0 < mu < 2 alpha` and
+    /// `beta > omega0^2 / (2 h0)` with `h0` from [`activation_h0`](Self::activation_h0)
+    /// (with `d_hat(0) = 0`, `|e_d(0)| <= omega0`).
+    ///
+    /// # Example
+    /// ```
+    /// use rdcbf::params::FilterParams;
+    /// assert!(FilterParams::default().validate().is_ok());
+    /// let bad = FilterParams { alpha: 1.0, ..FilterParams::default() };
+    /// assert!(bad.validate().unwrap_err().to_string().contains("alpha"));
+    /// ```
+    pub fn validate(&self) -> Result<()> {
+        positive("gamma", self.gamma)?;
+        positive("alpha", self.alpha)?;
+        positive("beta", self.beta)?;
+        positive("mu", self.mu)?;
+        non_negative("omega0", self.omega0)?;
+        non_negative("omega1", self.omega1)?;
+        non_negative("eps_v_abs", self.eps_v_abs)?;
+        non_negative("eps_v_rel", self.eps_v_rel)?;
+        non_negative("horizon", self.horizon)?;
+        non_negative("margin", self.margin)?;
+        positive("activation_distance", self.activation_distance)?;
+        non_negative("self_margin", self.self_margin)?;
+        non_negative("floor_margin", self.floor_margin)?;
+        positive("min_row_norm", self.min_row_norm)?;
+        non_negative("intervention_tolerance", self.intervention_tolerance)?;
+        if !self.variant.disturbance_term() {
+            return Ok(());
+        }
+        if self.mu >= 2.0 * self.alpha {
+            return Err(RdcbfError::Parameters(format!(
+                "need 0 < mu < 2 alpha, got mu = {} and alpha = {}",
+                self.mu, self.alpha
+            )));
+        }
+        if self.alpha <= 0.5 * (self.gamma + self.mu) {
+            return Err(RdcbfError::Parameters(format!(
+                "need alpha > (gamma + mu) / 2 = {}, got alpha = {}",
+                0.5 * (self.gamma + self.mu),
+                self.alpha
+            )));
+        }
+        let beta_min = self.omega0 * self.omega0 / (2.0 * self.activation_h0());
+        if self.beta <= beta_min {
+            return Err(RdcbfError::Parameters(format!(
+                "need beta > omega0^2 / (2 h0) = {beta_min} (h0 = {} at the activation distance), got beta = {}",
+                self.activation_h0(),
+                self.beta
+            )));
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_satisfy_the_theorem() {
+        for v in Variant::ALL {
+            FilterParams::for_variant(v).validate().unwrap();
+        }
+    }
+
+    #[test]
+    fn each_condition_is_enforced_with_a_message_naming_it() {
+        let base = FilterParams::default();
+        let cases = [
+            (FilterParams { mu: 100.0, ..base }, "mu < 2 alpha"),
+            (
+                FilterParams { alpha: 7.0, ..base },
+                "alpha > (gamma + mu) / 2",
+            ),
+            (FilterParams { beta: 0.5, ..base }, "beta >"),
+            (
+                FilterParams {
+                    gamma: -1.0,
+                    ..base
+                },
+                "gamma",
+            ),
+            (
+                FilterParams {
+                    horizon: f64::NAN,
+                    ..base
+                },
+                "horizon",
+            ),
+        ];
+        for (p, needle) in cases {
+            let e = p.validate().unwrap_err().to_string();
+            assert!(e.contains(needle), "{e} should mention {needle}");
+        }
+        // The theorem's conditions only bind the variants that use the observer.
+        assert!(FilterParams {
+            beta: 0.5,
+            variant: Variant::Dcbf,
+            ..base
+        }
+        .validate()
+        .is_ok());
+    }
+}
