@@ -296,8 +296,12 @@ impl Filter {
         obstacles: &[Obstacle],
     ) -> Result<(usize, Real)> {
         let p = self.params;
-        let horizon = if p.variant.dynamic() { p.horizon } else { 0.0 };
-        let q_pred = q + qdot * horizon;
+        let (horizon, robot_horizon) = if p.variant.dynamic() {
+            (p.horizon, p.robot_horizon)
+        } else {
+            (0.0, 0.0)
+        };
+        let q_pred = q + qdot * robot_horizon;
         self.model.forward(&q_pred, &mut self.fk)?;
         let d_hat = *self.observer.estimate();
         self.constraints.clear();

@@ -95,8 +95,15 @@ pub struct FilterParams {
     pub eps_v_abs: Real,
     /// Velocity error bound relative to the measured speed: `eps_v = abs + rel |v_hat|`.
     pub eps_v_rel: Real,
-    /// Prediction time `T` (s) of the dynamic safety function.
+    /// Prediction time `T` (s) of the dynamic safety function: obstacles are evaluated at
+    /// `p + T v_hat`.
     pub horizon: Real,
+    /// Prediction time (s) of the robot: links are evaluated at `q + robot_horizon qdot`. The
+    /// paper uses `T` for both; a sampled velocity-controlled robot's `qdot` is the previous
+    /// command, so `h` then jumps by `robot_horizon (u_k - u_{k-1})` between steps, a change the
+    /// CBF condition does not see. The closed-loop tests measured that jump breaking the
+    /// barrier, so the default is 0 (see the README's notes on departures from the paper).
+    pub robot_horizon: Real,
     /// Distance (m) kept on top of the robot's and the obstacle's radii.
     pub margin: Real,
     /// Pairs farther apart than this (m, beyond the safe distance) are left out of the QP.
@@ -122,14 +129,15 @@ impl Default for FilterParams {
         Self {
             variant: Variant::Rdcbf,
             gamma: 5.0,
-            alpha: 40.0,
-            beta: 5.0,
-            mu: 10.0,
+            alpha: 50.0,
+            beta: 10.0,
+            mu: 40.0,
             omega0: 1.0,
             omega1: 2.0,
             eps_v_abs: 0.02,
             eps_v_rel: 0.7,
             horizon: 0.1,
+            robot_horizon: 0.0,
             margin: 0.03,
             activation_distance: 0.5,
             self_collision: true,
@@ -209,6 +217,7 @@ impl FilterParams {
         non_negative("eps_v_abs", self.eps_v_abs)?;
         non_negative("eps_v_rel", self.eps_v_rel)?;
         non_negative("horizon", self.horizon)?;
+        non_negative("robot_horizon", self.robot_horizon)?;
         non_negative("margin", self.margin)?;
         positive("activation_distance", self.activation_distance)?;
         non_negative("self_margin", self.self_margin)?;
@@ -260,7 +269,10 @@ mod tests {
         let cases = [
             (FilterParams { mu: 100.0, ..base }, "mu < 2 alpha"),
             (
-                FilterParams { alpha: 7.0, ..base },
+                FilterParams {
+                    alpha: 22.0,
+                    ..base
+                },
                 "alpha > (gamma + mu) / 2",
             ),
             (FilterParams { beta: 0.5, ..base }, "beta >"),

@@ -1,0 +1,428 @@
+//! Closed-loop safety of the filter on `xdot = u + d` with moving obstacles, in pure Rust.
+//!
+//! The robot is the bundled UR5e on a holonomic base. A nominal P-controller drives the base to
+//! a goal and the arm to a posture; the filter corrects it. The truth (obstacle motion, the
+//! disturbance) is simulated exactly; the filter sees only 60% of each obstacle's velocity and
+//! nothing of the disturbance but its bounds. Safety is measured here, independently of the
+//! filter, as `h = D(link, obstacle) - (r_link + r_obstacle + margin)^2` at the true state after
+//! every control period.
+//!
+//! The numbers are printed with `--nocapture`; the run count is `RDCBF_CLOSED_LOOP_RUNS`
+//! (default 100 per layout and variant).
+
+use std::f64::consts::FRAC_1_SQRT_2;
+
+use rdcbf::filter::{Filter, Limits};
+use rdcbf::kinematics::{ur5e_on_holonomic_base, FkState, RobotModel};
+use rdcbf::math::{Point3, Real, Vector3, VectorN};
+use rdcbf::obstacle::Obstacle;
+use rdcbf::params::{FilterParams, Variant};
+use rdcbf::qp::QpOutcome;
+
+const DT: Real = 0.02;
+const AMPLITUDE: [Real; 8] = [0.15, 0.20, 0.5, 0.5, 0.15, 0.35, 0.25, 0.45];
+const FREQUENCY: [Real; 8] = [0.5, 0.4, 0.6, 0.5, 0.7, 0.6, 0.8, 0.9];
+const VELOCITY_SCALE: Real = 0.6;
+const HOME: [Real; 6] = [0.0, -2.4, 2.3, -1.5, -std::f64::consts::FRAC_PI_2, 0.0];
+
+struct Rng(u64);
+impl Rng {
+    fn next(&mut self) -> Real {
+        self.0 ^= self.0 << 13;
+        self.0 ^= self.0 >> 7;
+        self.0 ^= self.0 << 17;
+        (self.0 >> 11) as Real / (1u64 << 53) as Real
+    }
+    fn range(&mut self, lo: Real, hi: Real) -> Real {
+        lo + (hi - lo) * self.next()
+    }
+}
+
+fn runs() -> usize {
+    std::env::var("RDCBF_CLOSED_LOOP_RUNS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(100)
+}
+
+/// The paper's trigonometric disturbance with random phases.
+struct Disturbance {
+    phase: [Real; 8],
+}
+
+impl Disturbance {
+    fn at(&self, t: Real) -> VectorN {
+        VectorN::from_fn(|i, _| {
+            AMPLITUDE[i] * (2.0 * std::f64::consts::PI * FREQUENCY[i] * t + self.phase[i]).sin()
+        })
+    }
+    /// The exact integral over [t0, t1].
+    fn integral(&self, t0: Real, t1: Real) -> VectorN {
+        VectorN::from_fn(|i, _| {
+            let w = 2.0 * std::f64::consts::PI * FREQUENCY[i];
+            -AMPLITUDE[i] / w * ((w * t1 + self.phase[i]).cos() - (w * t0 + self.phase[i]).cos())
+        })
+    }
+    /// `(omega0, omega1)`: bounds on |d| and |d'|.
+    fn bounds() -> (Real, Real) {
+        let w0: Real = AMPLITUDE.iter().map(|a| a * a).sum::<Real>().sqrt();
+        let w1: Real = AMPLITUDE
+            .iter()
+            .zip(FREQUENCY)
+            .map(|(a, f)| (a * 2.0 * std::f64::consts::PI * f).powi(2))
+            .sum::<Real>()
+            .sqrt();
+        (w0 * 1.01, w1 * 1.01)
+    }
+}
+
+#[derive(Clone, Copy)]
+enum Kind {
+    Sphere(Real),
+    /// Vertical capsule: half height, radius.
+    Capsule(Real, Real),
+}
+
+#[derive(Clone, Copy)]
+struct Mover {
+    kind: Kind,
+    position: Point3,
+    velocity: Vector3,
+}
+
+impl Mover {
+    fn obstacle(&self, velocity: Vector3) -> Obstacle {
+        match self.kind {
+            Kind::Sphere(r) => Obstacle::sphere(self.position, r, velocity).unwrap(),
+            Kind::Capsule(h, r) => Obstacle::capsule(
+                self.position - Vector3::z() * h,
+                self.position + Vector3::z() * h,
+                r,
+                velocity,
+            )
+            .unwrap(),
+        }
+    }
+}
+
+struct Layout {
+    movers: Vec<Mover>,
+    goal: [Real; 2],
+    /// Obstacles bounce inside this box (x_min, x_max, y_min, y_max).
+    arena: [Real; 4],
+}
+
+/// Two spheres and two capsules approaching the robot on its way from (0, 0) to (0, 2): a
+/// sphere head-on at arm height, one coming in diagonally, and two capsules crossing the path
+/// from either side at different times (every start jittered by the seed).
+fn scenario_a(rng: &mut Rng, speed: Real) -> Layout {
+    let mut jitter = |p: [Real; 3]| {
+        Point3::new(
+            p[0] + rng.range(-0.1, 0.1),
+            p[1] + rng.range(-0.1, 0.1),
+            p[2],
+        )
+    };
+    let specs = [
+        (Kind::Sphere(0.15), [0.0, 3.2, 0.9], [0.0, -1.0]),
+        (
+            Kind::Sphere(0.12),
+            [1.8, 2.6, 0.5],
+            [-FRAC_1_SQRT_2, -FRAC_1_SQRT_2],
+        ),
+        (Kind::Capsule(0.5, 0.1), [-2.2, 1.0, 0.5], [1.0, 0.0]),
+        (Kind::Capsule(0.5, 0.12), [2.6, 1.7, 0.5], [-1.0, 0.0]),
+    ];
+    let movers = specs
+        .iter()
+        .map(|&(kind, p, dir)| Mover {
+            kind,
+            position: jitter(p),
+            velocity: Vector3::new(dir[0], dir[1], 0.0) * speed,
+        })
+        .collect();
+    Layout {
+        movers,
+        goal: [0.0, 2.0],
+        arena: [-3.0, 3.0, -3.0, 5.0],
+    }
+}
+
+/// 22 obstacles between the start and a goal 8 m ahead, in five lanes 1.4 m apart: 12 static
+/// spheres and capsules at random places in the lanes and 10 (two per lane) that cross the path
+/// sideways at random speeds, bouncing off the arena's side walls. Between the lanes there is
+/// room for the robot to wait, so a safe strategy always exists.
+fn clutter(rng: &mut Rng) -> Layout {
+    let random_kind = |rng: &mut Rng| {
+        if rng.next() < 0.5 {
+            let r = rng.range(0.06, 0.14);
+            (Kind::Sphere(r), rng.range(0.3, 1.3))
+        } else {
+            let h = rng.range(0.2, 0.4);
+            (
+                Kind::Capsule(h, rng.range(0.05, 0.1)),
+                h + rng.range(0.0, 0.6),
+            )
+        }
+    };
+    let lane_y = |lane: usize| 1.5 + 1.4 * lane as Real;
+    let mut movers = Vec::new();
+    for k in 0..12 {
+        let (kind, z) = random_kind(rng);
+        let (x, y) = (rng.range(-2.5, 2.5), lane_y(k % 5) + rng.range(-0.1, 0.1));
+        movers.push(Mover {
+            kind,
+            position: Point3::new(x, y, z),
+            velocity: Vector3::zeros(),
+        });
+    }
+    for k in 0..10 {
+        let (kind, z) = random_kind(rng);
+        let x = rng.range(-2.5, 2.5);
+        let speed = rng.range(0.1, 0.3) * if k % 2 == 0 { -1.0 } else { 1.0 };
+        movers.push(Mover {
+            kind,
+            position: Point3::new(x, lane_y(k / 2), z),
+            velocity: Vector3::new(speed, 0.0, 0.0),
+        });
+    }
+    Layout {
+        movers,
+        goal: [0.0, 8.0],
+        arena: [-2.5, 2.5, -10.0, 20.0],
+    }
+}
+
+fn nominal(q: &VectorN, goal: [Real; 2]) -> VectorN {
+    let mut u = VectorN::zeros();
+    let (ex, ey) = (goal[0] - q[0], goal[1] - q[1]);
+    let n = (ex * ex + ey * ey).sqrt();
+    let s = (1.5 * n).min(0.8) / n.max(1e-9);
+    u[0] = ex * s;
+    u[1] = ey * s;
+    for k in 0..6 {
+        u[2 + k] = (2.0 * (HOME[k] - q[2 + k])).clamp(-1.5, 1.5);
+    }
+    u
+}
+
+/// Independent safety measure: the smallest `h` over all (capsule, obstacle) pairs.
+fn true_h_min(
+    model: &RobotModel,
+    fk: &mut FkState,
+    q: &VectorN,
+    movers: &[Mover],
+    margin: Real,
+) -> Real {
+    model.forward(q, fk).unwrap();
+    let mut h_min = Real::INFINITY;
+    for (i, cap) in model.capsules().iter().enumerate() {
+        let [a0, a1] = fk.capsule_segments()[i];
+        for m in movers {
+            let obs = m.obstacle(Vector3::zeros());
+            let res = obs.closest_to_segment(&a0, &a1, &Vector3::zeros());
+            let r = cap.radius + obs.radius() + margin;
+            h_min = h_min.min(res.d2 - r * r);
+        }
+    }
+    h_min
+}
+
+struct Outcome {
+    h_min: Real,
+    reached: bool,
+    relaxed: usize,
+    braking: usize,
+}
+
+fn run(variant: Variant, layout: Layout, seed: u64, disturbed: bool) -> Outcome {
+    let mut rng = Rng(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1);
+    let model = ur5e_on_holonomic_base();
+    let (w0, w1) = Disturbance::bounds();
+    let params = FilterParams {
+        variant,
+        omega0: if disturbed { w0 } else { 0.0 },
+        omega1: if disturbed { w1 } else { 0.0 },
+        ..FilterParams::default()
+    };
+    let limits = Limits::velocity(
+        VectorN::from_column_slice(&[-1.0, -1.0, -2.0, -2.0, -3.0, -3.0, -3.0, -3.0]),
+        VectorN::from_column_slice(&[1.0, 1.0, 2.0, 2.0, 3.0, 3.0, 3.0, 3.0]),
+    );
+    let mut filter = Filter::new(model.clone(), limits, params).unwrap();
+    let mut fk = FkState::new(&model);
+    let dist = Disturbance {
+        phase: std::array::from_fn(|_| rng.range(0.0, 2.0 * std::f64::consts::PI)),
+    };
+    let mut q = VectorN::zeros();
+    q.fixed_rows_mut::<6>(2).copy_from_slice(&HOME);
+    let mut qdot = VectorN::zeros();
+    let Layout {
+        mut movers,
+        goal,
+        arena,
+    } = layout;
+    let mut out = Outcome {
+        h_min: true_h_min(&model, &mut fk, &q, &movers, params.margin),
+        reached: false,
+        relaxed: 0,
+        braking: 0,
+    };
+    let mut obstacles: Vec<Obstacle> = Vec::with_capacity(movers.len());
+    let steps = (20.0 / DT) as usize;
+    for k in 0..steps {
+        let t = k as Real * DT;
+        obstacles.clear();
+        obstacles.extend(
+            movers
+                .iter()
+                .map(|m| m.obstacle(m.velocity * VELOCITY_SCALE)),
+        );
+        let (u, report) = filter
+            .step(&q, &qdot, &nominal(&q, goal), &obstacles, DT)
+            .unwrap();
+        assert!(u.iter().all(|v| v.is_finite()));
+        match report.outcome {
+            QpOutcome::Relaxed => out.relaxed += 1,
+            QpOutcome::Braking => out.braking += 1,
+            _ => {}
+        }
+        let d = if disturbed {
+            dist.integral(t, t + DT)
+        } else {
+            VectorN::zeros()
+        };
+        q += u * DT + d;
+        qdot = u + if disturbed {
+            dist.at(t + DT)
+        } else {
+            VectorN::zeros()
+        };
+        for m in movers.iter_mut() {
+            m.position += m.velocity * DT;
+            if m.position.x < arena[0] || m.position.x > arena[1] {
+                m.velocity.x = -m.velocity.x;
+            }
+            if m.position.y < arena[2] || m.position.y > arena[3] {
+                m.velocity.y = -m.velocity.y;
+            }
+        }
+        out.h_min = out
+            .h_min
+            .min(true_h_min(&model, &mut fk, &q, &movers, params.margin));
+        if ((q[0] - goal[0]).powi(2) + (q[1] - goal[1]).powi(2)).sqrt() < 0.05 {
+            out.reached = true;
+            break;
+        }
+    }
+    out
+}
+
+struct Summary {
+    violations: usize,
+    worst: Real,
+    reached: usize,
+    relaxed_steps: usize,
+}
+
+fn sweep(variant: Variant, layout: impl Fn(&mut Rng) -> Layout, disturbed: bool) -> Summary {
+    let mut s = Summary {
+        violations: 0,
+        worst: Real::INFINITY,
+        reached: 0,
+        relaxed_steps: 0,
+    };
+    for seed in 0..runs() as u64 {
+        let mut rng = Rng(seed * 7919 + 17);
+        let o = run(variant, layout(&mut rng), seed, disturbed);
+        s.violations += usize::from(o.h_min < 0.0);
+        s.worst = s.worst.min(o.h_min);
+        s.reached += usize::from(o.reached);
+        s.relaxed_steps += o.relaxed + o.braking;
+    }
+    s
+}
+
+fn report(name: &str, variant: Variant, s: &Summary) {
+    println!(
+        "{name:10} {:6}: runs with h < 0: {:3}/{}  worst h_min: {:+.4}  reached goal: {:3}  relaxed/braking steps: {}",
+        variant.name(),
+        s.violations,
+        runs(),
+        s.worst,
+        s.reached,
+        s.relaxed_steps
+    );
+}
+
+#[test]
+fn rdcbf_keeps_every_barrier_in_scenario_a_under_disturbance_and_wrong_velocities() {
+    for variant in [
+        Variant::Dcbf,
+        Variant::R1cbf,
+        Variant::R2cbf,
+        Variant::Rdcbf,
+    ] {
+        let s = sweep(variant, |rng| scenario_a(rng, 0.4), true);
+        report("scenario A", variant, &s);
+        if variant == Variant::Rdcbf {
+            assert_eq!(
+                s.violations, 0,
+                "rdcbf went below h = 0 (worst {})",
+                s.worst
+            );
+            assert!(
+                s.reached * 10 >= runs() * 9,
+                "rdcbf reached the goal in {} runs",
+                s.reached
+            );
+        }
+    }
+}
+
+#[test]
+fn rdcbf_keeps_every_barrier_in_a_22_obstacle_clutter() {
+    for variant in [
+        Variant::Dcbf,
+        Variant::R1cbf,
+        Variant::R2cbf,
+        Variant::Rdcbf,
+    ] {
+        let s = sweep(variant, clutter, true);
+        report("clutter", variant, &s);
+        if variant == Variant::Rdcbf {
+            assert_eq!(
+                s.violations, 0,
+                "rdcbf went below h = 0 (worst {})",
+                s.worst
+            );
+        }
+    }
+}
+
+#[test]
+fn without_a_filter_scenario_a_collides() {
+    // The layout is not trivial: driving straight to the goal hits an obstacle in most runs.
+    let model = ur5e_on_holonomic_base();
+    let mut fk = FkState::new(&model);
+    let mut hits = 0;
+    for seed in 0..20u64 {
+        let mut rng = Rng(seed * 7919 + 17);
+        let Layout {
+            mut movers, goal, ..
+        } = scenario_a(&mut rng, 0.4);
+        let mut q = VectorN::zeros();
+        q.fixed_rows_mut::<6>(2).copy_from_slice(&HOME);
+        let mut worst = Real::INFINITY;
+        for _ in 0..500 {
+            q += nominal(&q, goal) * DT;
+            for m in movers.iter_mut() {
+                m.position += m.velocity * DT;
+            }
+            worst = worst.min(true_h_min(&model, &mut fk, &q, &movers, 0.0));
+        }
+        hits += usize::from(worst < 0.0);
+    }
+    println!("scenario A without a filter: {hits}/20 runs collide");
+    assert!(hits >= 15, "only {hits}/20 unfiltered runs collide");
+}
