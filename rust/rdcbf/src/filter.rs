@@ -311,8 +311,9 @@ impl Filter {
 
         for (j, obs) in obstacles.iter().enumerate() {
             let offset = obs.velocity * horizon;
+            // A sphere around the obstacle at both its measured and its predicted position.
             let (centre, radius) = obs.bounding_sphere();
-            let centre = centre + offset;
+            let (centre, radius) = (centre + offset * 0.5, radius + 0.5 * offset.norm());
             let eps_v = p.eps_v_abs + p.eps_v_rel * obs.velocity.norm();
             let dh_dp_scale = p.margin + obs.safe_distance;
             for (i, cap) in capsules.iter().enumerate() {
@@ -323,7 +324,16 @@ impl Filter {
                     continue;
                 }
                 n_evaluated += 1;
-                let res = obs.closest_to_segment(&a0, &a1, &offset);
+                // The barrier holds at the obstacle's measured position and at its predicted one
+                // (p + T v_hat): the predicted position alone lets a link trail an obstacle
+                // that moves away from it while touching where it is now.
+                let mut res = obs.closest_to_segment(&a0, &a1, &Vector3::zeros());
+                if horizon > 0.0 {
+                    let ahead = obs.closest_to_segment(&a0, &a1, &offset);
+                    if ahead.d2 < res.d2 {
+                        res = ahead;
+                    }
+                }
                 let big_r = cap.radius + obs.radius() + dh_dp_scale;
                 let h = res.d2 - big_r * big_r;
                 h_min = h_min.min(h);
