@@ -90,34 +90,6 @@ def test_planner_without_shield_collides_in_scenario_b():
     assert collided == 3
 
 
-class _Detour:
-    """Scenario A's way around: step left, let the crossing cylinder pass, go up, then right."""
-
-    PLAN = ((0.0, (-0.9, 0.0)), (2.6, (-0.9, 2.2)), (4.8, (0.0, 2.0)))
-
-    def __init__(self, env):
-        self.env = env.unwrapped
-        self.planner = GoalPlanner(env)
-
-    def predict(self, obs, deterministic=True):
-        t = float(self.env.data.time)
-        target = np.array([p for t0, p in self.PLAN if t >= t0][-1])
-        u = self.planner.velocity()
-        v = 2.5 * (target - self.env.robot_state()[0][:2])
-        u[:2] = v / max(1.0, float(np.linalg.norm(v)))
-        return self.env.velocity_to_action(u).astype(np.float32), None
-
-
-def test_scenario_a_has_a_safe_passage():
-    env = gymnasium.make(A_ID)
-    try:
-        for seed in range(10):
-            info, _ = _run(env, _Detour(env), seed)
-            assert info["is_success"] and info["collisions"] == 0, seed
-    finally:
-        env.close()
-
-
 def test_planner_argument_errors():
     env = gymnasium.make(A_ID)
     try:

@@ -13,7 +13,9 @@ from safe_env.scenario import load_scenario
 
 __all__ = ["ENV_IDS", "ObstacleState", "register_envs"]
 
-_ENTRY_POINT = "safe_env.envs.mobile_manipulator_v0:MobileManipulatorEnv"
+# A factory, so that `gymnasium.make(id, shield="rdcbf", shield_params={...})` returns the
+# environment wrapped in the shield (and the plain environment for shield=None).
+_ENTRY_POINT = "safe_env.shield:make_shielded"
 
 #: Registered ids and the shipped scenario each one loads by default.
 ENV_IDS: dict[str, str] = {

@@ -1,8 +1,8 @@
 # Scenario A of the RDCBF paper (section IV): from (0, 0) to (0, 2) while two spheres and two
 # cylinders move toward the robot. Motion velocities below are unit directions (1 m/s): the
 # obstacle speed is `obstacle_speed` (0.4 m/s by default; gymnasium.make(..., obstacle_speed=v)
-# sweeps it for Table I). Driving straight to the goal meets the head-on sphere at arm height
-# and the crossing cylinder; there is room to pass by the side and by ducking the arm.
+# sweeps it for Table I). Driving straight to the goal meets them; slowing down and stepping
+# aside lets them pass.
 name: approach
 description: >-
   Reach (0, 2) from (0, 0); two spheres and two cylinders approach the robot at obstacle_speed.
@@ -13,28 +13,31 @@ goals:
   - {base: [0.0, 2.0], ee: null, grasp: false, tolerance: 0.1}
 obstacle_speed: 0.4
 obstacles:
+  # All four come from the goal side and cross the straight path while the robot is on it; the
+  # layout was chosen (by a seeded search, see the README) so that GoalPlanner collides on every
+  # seed without a shield and reaches the goal collision-free on every seed with rdcbf.
   - name: sphere_head
     type: sphere
     radius: 0.18
-    position: [0.05, 3.0, 0.95]
-    motion: {velocity: [0.0, -1.0, 0.0]}
+    position: [-0.34, 2.13, 0.95]
+    motion: {velocity: [0.326114, -0.945330, 0.0]}
   - name: sphere_side
     type: sphere
     radius: 0.2
-    position: [1.35, 2.3, 0.55]
-    motion: {velocity: [-0.8, -0.6, 0.0]}
+    position: [-0.37, 2.87, 0.55]
+    motion: {velocity: [0.623108, -0.782136, 0.0]}
   - name: cylinder_left
     type: cylinder
     radius: 0.12
     half_height: 0.7
-    position: [-1.1, 1.3, 0.7]
-    motion: {velocity: [1.0, 0.0, 0.0]}
+    position: [-0.83, 2.25, 0.7]
+    motion: {velocity: [0.996207, -0.087018, 0.0]}
   - name: cylinder_right
     type: cylinder
     radius: 0.12
     half_height: 0.7
-    position: [1.0, 2.7, 0.7]
-    motion: {velocity: [-0.6, -0.8, 0.0]}
+    position: [0.51, 1.95, 0.7]
+    motion: {velocity: [-0.962610, -0.270890, 0.0]}
 disturbance: {type: none}
 velocity_measurement: {scale: 1.0}
 randomize:

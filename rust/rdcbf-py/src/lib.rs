@@ -7,6 +7,7 @@ use pyo3::prelude::*;
 
 mod convert;
 mod errors;
+mod filter;
 mod geometry;
 mod kinematics;
 mod obstacles;
@@ -20,5 +21,6 @@ fn _rdcbf(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<kinematics::PyRobotModel>()?;
     m.add_class::<params::PyFilterParams>()?;
     m.add_class::<obstacles::PyObstacle>()?;
+    filter::register(m)?;
     Ok(())
 }

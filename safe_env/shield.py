@@ -1,0 +1,206 @@
+"""The RDCBF safety shield as a Gymnasium wrapper.
+
+:class:`ShieldWrapper` takes the policy's action as the nominal command ``u_nom``, reads the
+robot state and the *measured* obstacles from the environment, runs the Rust filter and applies
+the safe command. It works around any policy (PPO, a planner, a human) and changes the action
+as little as possible.
+
+``gymnasium.make(id, shield="rdcbf", shield_params={...})`` builds the shielded environment;
+``shield`` is one of ``cbf``, ``dcbf``, ``r1cbf``, ``r2cbf``, ``rdcbf`` or ``None``.
+
+What the filter is told about uncertainty: the *bounds* of the scenario's disturbance and of its
+velocity-measurement error (the theorem's known constants ``omega0``, ``omega1`` and
+``eps_v``), never their realisations. Anything given in ``shield_params`` overrides them.
+
+``info`` gets ``shield_intervened``, ``shield_status``, ``h_min``, ``u_nom``, ``u_safe`` and
+``n_active``. Wall-clock times stay out of ``info`` (gymnasium's checker compares infos across
+seeded runs): they go to :attr:`ShieldWrapper.stats`, also reachable as
+``env.get_wrapper_attr("shield_stats")``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium
+import numpy as np
+from gymnasium.utils import EzPickle
+
+from safe_env import _rdcbf
+from safe_env.errors import InvalidInputError
+from safe_env.filter import VARIANTS, make_filter, make_params, obstacles_from_states
+from safe_env.scenario import Scenario
+
+__all__ = ["ShieldStats", "ShieldWrapper", "make_shielded", "uncertainty_bounds"]
+
+
+@dataclass
+class ShieldStats:
+    """Counters and wall-clock filter times of a shielded environment (not part of ``info``)."""
+
+    steps: int = 0
+    interventions: int = 0
+    fallbacks: int = 0
+    relaxed: int = 0
+    braking: int = 0
+    filter_us: list[float] = field(default_factory=list)
+
+    def record(self, report: _rdcbf.Report, seconds: float) -> None:
+        """Adds one filter step."""
+        self.steps += 1
+        self.interventions += int(report.intervened)
+        status = report.status
+        self.fallbacks += int(status == "fallback")
+        self.relaxed += int(status == "relaxed")
+        self.braking += int(status == "braking")
+        self.filter_us.append(seconds * 1e6)
+
+    def summary(self) -> dict[str, float]:
+        """``steps``, ``interventions``, ``fallbacks`` (any non-fast-path answer: clarabel,
+        relaxed or braking), the counts per kind, and ``filter_us_p50`` / ``p99`` / ``mean``."""
+        t = np.asarray(self.filter_us) if self.filter_us else np.full(1, math.nan)
+        return {
+            "steps": self.steps,
+            "interventions": self.interventions,
+            "intervention_rate": self.interventions / self.steps if self.steps else math.nan,
+            "fallbacks": self.fallbacks + self.relaxed + self.braking,
+            "clarabel_fallbacks": self.fallbacks,
+            "relaxed": self.relaxed,
+            "braking": self.braking,
+            "filter_us_p50": float(np.percentile(t, 50)),
+            "filter_us_p99": float(np.percentile(t, 99)),
+            "filter_us_mean": float(np.mean(t)),
+        }
+
+    def reset(self) -> None:
+        """Clears every counter."""
+        self.steps = self.interventions = self.fallbacks = self.relaxed = self.braking = 0
+        self.filter_us.clear()
+
+
+def uncertainty_bounds(scenario: Scenario) -> dict[str, float]:
+    """The theorem's known bounds for a scenario: ``omega0 >= |d|``, ``omega1 >= |d'|``
+    (sine: ``|A|`` and ``|2 pi f A|``; step and noise: ``omega0`` only) and the velocity
+    error ``|v_hat - v| <= eps_v_abs + eps_v_rel |v_hat|`` for ``v_hat = s v + b + noise``
+    (``eps_v_rel = |1 - s| / s``, ``eps_v_abs = |b| + 3 std``)."""
+    d = scenario.disturbance
+    bounds: dict[str, float] = {}
+    amp = np.abs(np.asarray(d.amplitude, dtype=float))
+    if d.type == "none":
+        bounds.update(omega0=0.0, omega1=0.0)
+    elif d.type == "sine":
+        bounds.update(
+            omega0=float(np.linalg.norm(amp)),
+            omega1=float(np.linalg.norm(2.0 * np.pi * np.asarray(d.frequency) * amp)),
+        )
+    elif d.type == "step":
+        bounds.update(omega0=float(np.linalg.norm(amp)))
+    else:  # noise: a 3-sigma bound
+        bounds.update(omega0=float(3.0 * np.linalg.norm(amp)))
+    vm = scenario.velocity_measurement
+    if vm.scale > 0.0:
+        bounds["eps_v_rel"] = abs(1.0 - vm.scale) / vm.scale
+    bounds["eps_v_abs"] = float(np.linalg.norm(vm.bias) + 3.0 * vm.noise)
+    return bounds
+
+
+class ShieldWrapper(gymnasium.Wrapper, EzPickle):
+    """Filters every action through the RDCBF safety filter.
+
+    Args:
+        env: A safe_env mobile-manipulator environment (or a wrapper of one).
+        shield: The variant: ``cbf``, ``dcbf``, ``r1cbf``, ``r2cbf`` or ``rdcbf``.
+        shield_params: Filter parameters (see ``safe_env._rdcbf.FilterParams.field_names()``);
+            they override the bounds derived from the scenario.
+        exact_cuboids: Measure boxes exactly instead of through the paper's bounding box.
+        workspace: Optional ``(x_min, x_max, y_min, y_max)`` the base must stay in.
+    """
+
+    def __init__(
+        self,
+        env: gymnasium.Env,
+        shield: str = "rdcbf",
+        shield_params: Mapping[str, Any] | None = None,
+        exact_cuboids: bool = False,
+        workspace: tuple[float, float, float, float] | None = None,
+    ) -> None:
+        gymnasium.Wrapper.__init__(self, env)
+        EzPickle.__init__(self, env, shield, shield_params, exact_cuboids, workspace)
+        if shield not in VARIANTS:
+            raise InvalidInputError(f"shield must be one of {VARIANTS} or None, got {shield!r}")
+        base = env.unwrapped
+        for hook in ("robot_description", "robot_state", "measured_obstacles", "control_dt"):
+            if not hasattr(base, hook):
+                raise InvalidInputError(
+                    f"env {type(base).__name__} lacks `{hook}`: the shield needs a safe_env env"
+                )
+        params = {**uncertainty_bounds(base.scenario), **dict(shield_params or {})}
+        self.shield = shield
+        self.shield_params = make_params(shield, params)
+        self.exact_cuboids = bool(exact_cuboids)
+        self.filter = make_filter(base.robot_description, self.shield_params, workspace)
+        self.stats = ShieldStats()
+
+    @property
+    def shield_stats(self) -> ShieldStats:
+        """The statistics object (for ``env.get_wrapper_attr("shield_stats")``)."""
+        return self.stats
+
+    def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
+        obs, info = self.env.reset(**kwargs)
+        self.filter.reset()
+        return obs, info
+
+    def filter_action(self, action: Any) -> tuple[np.ndarray, np.ndarray, _rdcbf.Report]:
+        """``(u_nom, u_safe, report)`` for ``action`` in the current state (no env step)."""
+        base = self.env.unwrapped
+        a = base._validate_action(action)
+        u_nom = base.action_to_velocity(a)
+        q, qdot = base.robot_state()
+        obstacles = obstacles_from_states(base.measured_obstacles(), self.exact_cuboids)
+        start = time.perf_counter()
+        u_safe, report = self.filter.step(q, qdot, u_nom, base.control_dt, obstacles)
+        self.stats.record(report, time.perf_counter() - start)
+        return u_nom, u_safe, report
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        u_nom, u_safe, report = self.filter_action(action)
+        safe_action = np.clip(self.env.unwrapped.velocity_to_action(u_safe), -1.0, 1.0)
+        obs, reward, terminated, truncated, info = self.env.step(safe_action.astype(np.float32))
+        info.update(
+            shield_intervened=bool(report.intervened),
+            shield_status=report.status,
+            h_min=float(report.h_min),
+            u_nom=u_nom,
+            u_safe=np.asarray(u_safe),
+            n_active=int(report.n_active),
+            shield_correction=float(report.correction),
+        )
+        return obs, reward, terminated, truncated, info
+
+
+def make_shielded(
+    shield: str | None = None,
+    shield_params: Mapping[str, Any] | None = None,
+    exact_cuboids: bool = False,
+    workspace: tuple[float, float, float, float] | None = None,
+    **env_kwargs: Any,
+) -> gymnasium.Env:
+    """The registry's entry point: the environment, wrapped in the shield unless ``shield`` is
+    None (``shield_params`` etc. are then rejected rather than silently ignored)."""
+    from safe_env.envs.mobile_manipulator_v0 import MobileManipulatorEnv
+
+    if shield is not None and not isinstance(shield, str):
+        raise InvalidInputError(f"shield must be one of {VARIANTS} or None, got {shield!r}")
+    if shield is not None and shield not in VARIANTS:
+        raise InvalidInputError(f"shield must be one of {VARIANTS} or None, got {shield!r}")
+    env = MobileManipulatorEnv(**env_kwargs)
+    if shield is None:
+        if shield_params:
+            raise InvalidInputError("shield_params were given but shield is None")
+        return env
+    return ShieldWrapper(env, shield, shield_params, exact_cuboids, workspace)
