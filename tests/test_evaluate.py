@@ -151,6 +151,9 @@ def test_every_applicable_number_is_finite(evaluated):
             value = float(row[key])
             if row["shield"] == "none":
                 assert math.isnan(value), key
+            elif key == "h_min":
+                # +inf: no obstacle came within the activation distance (short episodes)
+                assert not math.isnan(value) and value > -1.0, (row["policy"], key)
             else:
                 assert math.isfinite(value), (row["policy"], key)
         assert 0.0 <= row["success_rate"] <= 1.0 and 0.0 <= row["cost_rate"] <= 1.0

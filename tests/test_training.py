@@ -170,6 +170,53 @@ def test_callback_writes_the_safety_keys_to_tensorboard(tiny_run):
     assert summary["timesteps"] == 256 and summary["steps_per_second"] > 0
 
 
+@pytest.fixture(scope="module")
+def shielded_run(tmp_path_factory) -> Path:
+    """The RDCBF shield in the loop, with the intervention penalty; fast obstacles so that they
+    come within the filter's activation distance in 64-step episodes."""
+    run_dir = tmp_path_factory.mktemp("train") / "shielded"
+    args = [a if a != "max_episode_steps=40" else "max_episode_steps=64" for a in TINY]
+    proc = run_module(
+        "training.train",
+        "--env",
+        A_ID,
+        "--shield",
+        "rdcbf",
+        "--intervention-penalty",
+        "0.1",
+        "--n-envs",
+        "2",
+        "--run-dir",
+        str(run_dir),
+        *args,
+        "--env-kwarg",
+        "obstacle_speed=1.5",
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return run_dir
+
+
+def test_shield_in_the_loop_records_every_safety_key(shielded_run):
+    config = yaml.safe_load((shielded_run / "config.yaml").read_text())
+    assert config["shield"] == "rdcbf"
+    assert config["intervention_penalty"] == {"coef": 0.1, "mode": "norm"}
+    scalars = tensorboard_scalars(shielded_run / "logs")
+    expected = SAFETY_KEYS | {"safety/h_min", "safety/filter_us_p50", "safety/filter_us_p99"}
+    assert expected <= set(scalars), sorted(scalars)
+    for key in expected:
+        assert all(math.isfinite(v) for v in scalars[key]), key
+    assert all(0.0 <= v <= 1.0 for v in scalars["safety/intervention_rate"])
+    assert any(v > 0.0 for v in scalars["safety/intervention_rate"])
+    summary = yaml.safe_load((shielded_run / "train_summary.json").read_text())
+    stats = summary["shield_stats"]
+    assert [s["steps"] for s in stats] == [128, 128]  # every step went through the filter
+    assert all(s["filter_us_p99"] >= s["filter_us_p50"] > 0.0 for s in stats)
+    # The monitor files count the shield's interventions per episode.
+    df = pd.read_csv(shielded_run / "monitor" / "0.monitor.csv", skiprows=1)
+    assert len(df) == 2 and (df["episode_interventions"] >= 0).all()
+    assert df["episode_interventions"].sum() > 0
+
+
 # ------------------------------------------------------------------------------------- config
 
 

@@ -308,6 +308,7 @@ class PythonRDCBF:
         """Forget the observer's estimate and the previous step."""
         self.d_hat = np.zeros(8)
         self._previous: tuple[FloatArray, FloatArray] | None = None
+        self.last_constraints: tuple[FloatArray, FloatArray] = (np.zeros((0, 8)), np.zeros(0))
 
     # ------------------------------------------------------------------ barrier terms
 
@@ -451,7 +452,8 @@ class PythonRDCBF:
                 - p["margin"]
                 - bound[None, :]
             )
-            ci, cj = np.nonzero(gap <= p["activation_distance"])
+            # Obstacle-major order, as the native filter builds its rows.
+            cj, ci = np.nonzero(gap.T <= p["activation_distance"])
             # The barrier holds at the measured position and at the predicted one: the smaller
             # distance of the two counts.
             d2, on_seg, on_obs = self._closest(obstacles, seg0, seg1, ci, cj, pos)
@@ -559,6 +561,11 @@ class PythonRDCBF:
             return np.clip(np.asarray(sol.x)[:8], self.lo, self.hi), "relaxed"
         return np.clip(np.zeros(8), self.lo, self.hi), "braking"
 
+    def observe_applied(self, u: FloatArray) -> None:
+        """Tell the observer that ``u`` (not this filter's answer) was applied at the last step."""
+        if self._previous is not None:
+            self._previous = (self._previous[0], np.asarray(u, dtype=np.float64))
+
     def step(
         self,
         q: FloatArray,
@@ -576,6 +583,7 @@ class PythonRDCBF:
         t0 = time.perf_counter()
         g_rows, g, h_min = self.constraints(q, np.asarray(qdot, dtype=np.float64), obstacles)
         t1 = time.perf_counter()
+        self.last_constraints = (g_rows, g)
         u_nom = np.asarray(u_nom, dtype=np.float64)
         u, status = self._solve(g_rows, g, u_nom)
         t2 = time.perf_counter()
@@ -668,6 +676,8 @@ def compare_filters(
         rust_step, rust_total, py_total, py_barrier, py_qp = [], [], [], [], []
         du: list[float] = []
         dh: list[float] = []
+        rows_diff: list[float] = []
+        row_count_mismatch = 0
         statuses: dict[str, int] = {}
         for _ in range(repeats):
             rust.reset()
@@ -683,12 +693,26 @@ def compare_filters(
                 t2 = time.perf_counter()
                 u_py, info = py.step(s.q, s.qdot, s.u_nom, s.obstacles, s.dt)
                 t3 = time.perf_counter()
+                # Both observers see the command that is applied (the native one), so that the
+                # comparison isolates the barrier terms and the QP.
+                py.observe_applied(np.asarray(u_rust))
                 rust_step.append(t2 - t1)
                 rust_total.append(t2 - t0)
                 py_total.append(t3 - t2)
                 py_barrier.append(info["barrier_s"])
                 py_qp.append(info["qp_s"])
                 du.append(float(np.max(np.abs(np.asarray(u_rust) - u_py))))
+                a_rust, b_rust, _ = rust.last_constraints()
+                a_py, b_py = py.last_constraints
+                if a_rust.shape == a_py.shape:
+                    rows_diff.append(
+                        max(
+                            float(np.max(np.abs(a_rust - a_py), initial=0.0)),
+                            float(np.max(np.abs(b_rust - b_py), initial=0.0)),
+                        )
+                    )
+                else:
+                    row_count_mismatch += 1
                 h_rust = float(_get(report, "h_min"))
                 if math.isfinite(h_rust) and math.isfinite(info["h_min"]):
                     dh.append(abs(h_rust - info["h_min"]))
@@ -708,6 +732,8 @@ def compare_filters(
         "max_abs_du": float(np.max(du)) if du else math.nan,
         "median_abs_du": float(np.median(du)) if du else math.nan,
         "max_abs_dh_min": float(np.max(dh)) if dh else math.nan,
+        "max_abs_constraint_diff": float(np.max(rows_diff)) if rows_diff else math.nan,
+        "row_count_mismatches": row_count_mismatch,
         "python_statuses": statuses,
         "shield_params": rust.params.to_dict(),
     }
@@ -777,8 +803,9 @@ def format_benchmark(result: Mapping[str, Any]) -> str:
         "",
         "| scenario | obstacles | env steps/s (none) | env steps/s (rdcbf) | shield cost |"
         " Rust step p50/p99 [µs] | Rust + obstacle conversion p50 [µs] |"
-        " Python p50/p99 [µs] | Python barrier / QP p50 [µs] | Python / Rust | max abs du |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        " Python p50/p99 [µs] | Python barrier / QP p50 [µs] | Python / Rust |"
+        " max abs du (median) | max abs row diff |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for name, s in result["scenarios"].items():
         f = s["filters"]
@@ -791,14 +818,16 @@ def format_benchmark(result: Mapping[str, Any]) -> str:
             f"| {f['python']['p50_us']:.0f} / {f['python']['p99_us']:.0f} "
             f"| {f['python_barrier_terms']['p50_us']:.0f} / {f['python_qp']['p50_us']:.0f} "
             f"| x{f['ratio_python_over_rust_p50']:.1f} "
-            f"| {f['max_abs_du']:.1e} |"
+            f"| {f['max_abs_du']:.1e} ({f['median_abs_du']:.0e}) "
+            f"| {f['max_abs_constraint_diff']:.0e} |"
         )
     lines += [
         "",
         "Python / Rust: median time of the Python filter step over the native one (both from the "
         "same measured state and obstacle list; the native time excludes the conversion of the "
-        "obstacle states, shown separately). max abs du: largest difference of the two safe "
-        "commands over the logged steps.",
+        "obstacle states, shown separately). max abs du: largest (median) difference of the two "
+        "safe commands over the logged steps (clarabel's interior-point accuracy); max abs row "
+        "diff: largest difference of the QP rows and right-hand sides of the two filters.",
     ]
     return "\n".join(lines)
 

@@ -65,8 +65,10 @@ TABLE_COLUMNS: tuple[tuple[str, str, str], ...] = (
 def _fmt(value: Any, spec: str) -> str:
     if value is None:
         return "-"
-    if isinstance(value, float) and not math.isfinite(value):
+    if isinstance(value, float) and math.isnan(value):
         return "-"
+    if isinstance(value, float) and math.isinf(value):
+        return "inf" if value > 0 else "-inf"
     if spec == "s":
         return str(value)
     if spec == "d":
@@ -398,7 +400,8 @@ COLUMN_NOTES = """\
   `mj_geomDistance`, never by the shield's model); **cost rate**: cost per step.
 * **min dist**: smallest true robot-obstacle distance over all episodes (m, capped at the env's
   `distance_max`; 0 or below is contact).
-* **h_min**: smallest value of the shield's barrier function (`info["h_min"]`); **interv.
+* **h_min**: smallest value of the shield's barrier function (`info["h_min"]`, m²; `inf`: no
+  obstacle ever came within the filter's activation distance); **interv.
   rate**: share of steps the shield changed the command; **fallback/relaxed/braking**: steps the
   QP was solved by the fallback solver, with slack, or replaced by the braking command.
 * **filter p50/p99**: wall-clock time of the shield's filter per step (the shield's own
