@@ -1,10 +1,18 @@
-"""The README's main job. Until the environment lands it is a small geometry demo: it runs each
-distance query of the Rust core on a batch of random inputs and prints a table of example
-results and throughput measured in this run."""
+"""The README's main job (``make demo`` runs ``python -m training.demo``).
+
+1. A short geometry section: each distance query of the Rust core on a batch of random inputs,
+   with example results and the throughput measured in this run.
+2. The end-to-end job of :mod:`training.run_demo`: PPO trained with the RDCBF shield and without
+   it on scenario A, both evaluated with and without the shield (and the GoalPlanner as a
+   reference); the comparison table and the path of the report. ``--timesteps`` and
+   ``--episodes`` set the budget (see ``python -m training.demo --help``).
+"""
 
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 
@@ -48,8 +56,9 @@ def geometry_demo(n: int = 200_000, seed: int = 0) -> list[dict[str, object]]:
     return rows
 
 
-def main() -> None:
-    rows = geometry_demo()
+def print_geometry(n: int = 50_000) -> None:
+    """The geometry section: one row per query, and the bounding box of a plate."""
+    rows = geometry_demo(n)
     d_re, r_e, vol = geometry.cuboid_bounding_box([0.5, 0.3, 0.05])
     header = list(rows[0])
     print("| " + " | ".join(header) + " |")
@@ -63,6 +72,17 @@ def main() -> None:
         f"\nbounding box of a 1.0 x 0.6 x 0.1 m plate: d_re = {d_re:.4f} m, r_e = {r_e:.4f} m, "
         f"volume = {vol:.4f} m^3 (box: {1.0 * 0.6 * 0.1:.4f} m^3)"
     )
+
+
+def main(argv: Sequence[str] | None = None) -> Path:
+    """The geometry section, then the end-to-end training and evaluation job."""
+    from training import run_demo
+
+    run_demo.build_parser().parse_args(argv)  # --help and bad flags before any work
+    print("## Geometry queries of the Rust core\n")
+    print_geometry()
+    print("\n## PPO with and without the RDCBF shield (scenario A)\n")
+    return run_demo.main(argv)
 
 
 if __name__ == "__main__":
