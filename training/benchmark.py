@@ -781,12 +781,18 @@ def run_benchmark(
     out: dict[str, Any] = {"machine": machine_info(), "scenarios": {}}
     jobs = [(name, SCENARIOS[name]) for name in scenarios]
     for name, env_id in tqdm(jobs, desc="benchmark", disable=not progress):
-        plain = measure_env_rate(env_id, None, env_steps, seed)
-        shielded = measure_env_rate(env_id, "rdcbf", env_steps, seed, shield_params)
+        # Alternating measurements, best of `repeats`: robust to other load on the machine.
+        rates: dict[str, list[float]] = {"none": [], "rdcbf": []}
+        shielded: dict[str, Any] = {}
+        for _ in range(repeats):
+            rates["none"].append(measure_env_rate(env_id, None, env_steps, seed)["steps_per_s"])
+            shielded = measure_env_rate(env_id, "rdcbf", env_steps, seed, shield_params)
+            rates["rdcbf"].append(shielded["steps_per_s"])
         log = log_states(env_id, filter_steps, seed, shield_params)
         out["scenarios"][name] = {
             "env_id": env_id,
-            "env_steps_per_s": {"none": plain["steps_per_s"], "rdcbf": shielded["steps_per_s"]},
+            "env_steps_per_s": {k: max(v) for k, v in rates.items()},
+            "env_steps_per_s_all": rates,
             "shield_stats": shielded["shield_stats"],
             "filters": compare_filters(env_id, log, shield_params, repeats),
         }
@@ -801,7 +807,7 @@ def format_benchmark(result: Mapping[str, Any]) -> str:
         f"machine: {m['cpu']}, {m['cores']} cores ({m['usable_cores']} usable), {m['platform']}",
         "versions: " + ", ".join(f"{k} {val}" for k, val in v.items()),
         "",
-        "| scenario | obstacles | env steps/s (none) | env steps/s (rdcbf) | shield cost |"
+        "| scenario | obstacles | env steps/s (none) | env steps/s (rdcbf) | rdcbf / none |"
         " Rust step p50/p99 [µs] | Rust + obstacle conversion p50 [µs] |"
         " Python p50/p99 [µs] | Python barrier / QP p50 [µs] | Python / Rust |"
         " max abs du (median) | max abs row diff |",
@@ -812,7 +818,7 @@ def format_benchmark(result: Mapping[str, Any]) -> str:
         rates = s["env_steps_per_s"]
         lines.append(
             f"| {name} | {f['n_obstacles']} | {rates['none']:.0f} | {rates['rdcbf']:.0f} "
-            f"| x{rates['none'] / rates['rdcbf']:.2f} slower "
+            f"| {rates['rdcbf'] / rates['none']:.2f} "
             f"| {f['rust_step']['p50_us']:.0f} / {f['rust_step']['p99_us']:.0f} "
             f"| {f['rust_with_conversion']['p50_us']:.0f} "
             f"| {f['python']['p50_us']:.0f} / {f['python']['p99_us']:.0f} "
@@ -823,6 +829,8 @@ def format_benchmark(result: Mapping[str, Any]) -> str:
         )
     lines += [
         "",
+        "env steps/s: GoalPlanner driving, time in env.step only, best of the repeats (the "
+        "shielded env can be faster: fewer contacts to resolve). "
         "Python / Rust: median time of the Python filter step over the native one (both from the "
         "same measured state and obstacle list; the native time excludes the conversion of the "
         "obstacle states, shown separately). max abs du: largest (median) difference of the two "
@@ -841,7 +849,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenarios", default="A,B", help="comma-separated: A, B")
     p.add_argument("--env-steps", type=int, default=1000, help="steps per throughput measurement")
     p.add_argument("--filter-steps", type=int, default=300, help="logged states per scenario")
-    p.add_argument("--repeats", type=int, default=3, help="replays of the logged states")
+    p.add_argument("--repeats", type=int, default=3, help="throughput measurements and log replays")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default=None, help="write the result as JSON here")
     p.add_argument("--no-progress", action="store_true")

@@ -467,7 +467,7 @@ def record_video(
     shield_params: Mapping[str, Any] | None = None,
     width: int = 320,
     height: int = 320,
-    camera: str = "overview",
+    camera: str = "track",
     stride: int = 2,
 ) -> Path:
     """One episode per shield setting, rendered side by side (labelled), as mp4 (gif fallback).
@@ -557,6 +557,7 @@ def evaluate(
     video_policy: int = 0,
     progress: bool = True,
     command: Sequence[str] | None = None,
+    camera: str = "track",
 ) -> tuple[list[SettingResult], Path]:
     """Evaluate every policy under every shield setting and write the report folder.
 
@@ -570,6 +571,7 @@ def evaluate(
             ``shield_params`` updated with these.
         video: Record the video of ``specs[video_policy]`` (first and last shield setting).
         video_policy: Index of the policy in the video.
+        camera: The video's camera (``track`` follows the base, ``overview`` is fixed).
         progress: Progress bars.
         command: The command line, for the report.
 
@@ -595,7 +597,7 @@ def evaluate(
     if video:
         params = {**(video_spec.config.get("shield_params") or {}), **(shield_params or {})}
         video_path = record_video(
-            video_spec, chosen, out / "episodes", seed=seed, shield_params=params
+            video_spec, chosen, out / "episodes", seed=seed, shield_params=params, camera=camera
         )
     wall = time.perf_counter() - start
     meta = {
@@ -639,6 +641,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--shield-param", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--out", default="reports/eval", help="report folder")
     p.add_argument("--no-video", action="store_true")
+    p.add_argument("--camera", default="track", help="video camera: track (follows) or overview")
     p.add_argument("--no-progress", action="store_true")
     return p
 
@@ -682,6 +685,7 @@ def main(argv: Sequence[str] | None = None) -> Path:
         video=not args.no_video,
         progress=not args.no_progress,
         command=command,
+        camera=args.camera,
     )
     print(report.markdown_table([r.metrics() for r in results]))
     print(f"\nreport: {path}")
