@@ -105,18 +105,6 @@ def test_segment_rectangle_matches_brute_force_and_finds_crossings():
     assert np.all(np.abs(np.einsum("ij,ij->i", rel, v)) <= half[:, 1] + 1e-12)
 
 
-def _shield_available() -> bool:
-    try:
-        import safe_env.shield  # noqa: F401
-    except ImportError:
-        return False
-    return True
-
-
-needs_shield = pytest.mark.skipif(not _shield_available(), reason="safe_env.shield has not landed")
-
-
-@needs_shield
 @pytest.mark.parametrize("scenario", ["A", "B"])
 def test_python_filter_agrees_with_the_native_filter(scenario):
     env_id = benchmark.SCENARIOS[scenario]
@@ -135,7 +123,6 @@ def test_python_filter_agrees_with_the_native_filter(scenario):
         assert result[key]["p99_us"] >= result[key]["p50_us"] > 0.0
 
 
-@needs_shield
 def test_tiny_benchmark_runs_and_prints_ratios(capsys):
     result = benchmark.main(
         [

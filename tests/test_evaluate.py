@@ -57,14 +57,6 @@ def run_module(module: str, *args: str, timeout: float = 600) -> subprocess.Comp
     )
 
 
-def shield_available() -> bool:
-    try:
-        import safe_env.shield  # noqa: F401
-    except ImportError:
-        return False
-    return True
-
-
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory) -> Path:
     """A tiny PPO run with one env (the DummyVecEnv path) and 30-step episodes."""
@@ -100,7 +92,6 @@ def tiny_run(tmp_path_factory) -> Path:
 @pytest.fixture(scope="module")
 def evaluated(tiny_run, tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("eval") / "report"
-    shields = "none,rdcbf" if shield_available() else "none"
     proc = run_module(
         "training.evaluate",
         str(tiny_run),
@@ -111,7 +102,7 @@ def evaluated(tiny_run, tmp_path_factory) -> Path:
         "--seed",
         "5",
         "--shields",
-        shields,
+        "none,rdcbf",
         "--out",
         str(out),
         "--no-progress",
@@ -140,7 +131,7 @@ def test_report_folder_has_every_file(evaluated):
 
 def test_every_applicable_number_is_finite(evaluated):
     df = pd.read_csv(evaluated / "metrics.csv")
-    shields = {"none", "rdcbf"} if shield_available() else {"none"}
+    shields = {"none", "rdcbf"}
     assert set(df["shield"]) == shields
     assert len(df) == 2 * len(shields)  # (PPO run, planner) x shield settings
     assert (df["episodes"] == 2).all()
@@ -201,7 +192,6 @@ def test_planner_evaluation_is_deterministic_and_counts_collisions():
     assert trace["goals"] == [[0.0, 2.0]]
 
 
-@pytest.mark.skipif(not shield_available(), reason="safe_env.shield has not landed")
 def test_shielded_planner_reports_the_shield_statistics():
     spec = evaluate.planner_spec("goal", A_ID)
     result = evaluate.evaluate_setting(spec, "rdcbf", episodes=1, seed=0, progress=False)
@@ -259,6 +249,13 @@ def test_cli_rejects_a_bad_shield_name(capsys):
     err = capsys.readouterr().err
     assert "unknown shield 'rdcfb'" in err
     assert all(v in err for v in SHIELD_VARIANTS)
+
+
+def test_cli_reports_bad_shield_parameters_with_the_shields_message(capsys):
+    with pytest.raises(SystemExit) as exc:
+        evaluate.main(["--planner", "goal", "--shield-param", "margin=-1"])
+    assert exc.value.code == 2
+    assert "margin" in capsys.readouterr().err
 
 
 def test_cli_needs_something_to_evaluate(capsys):

@@ -285,6 +285,19 @@ def test_cli_reports_a_bad_shield_name_clearly(capsys):
     assert "unknown shield 'rdcfb'" in err and "rdcbf" in err and "none" in err
 
 
+def test_cli_reports_bad_shield_parameters_with_the_shields_message(capsys):
+    with pytest.raises(SystemExit) as exc:
+        train.main(["--shield", "rdcbf", "--shield-param", "gama=2", "--timesteps", "10"])
+    assert exc.value.code == 2
+    assert "unknown filter parameter `gama`" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        train.main(["--shield", "rdcbf", "--shield-param", "alpha=1.0", "--timesteps", "10"])
+    assert "RDCBF theorem" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        train.main(["--env-kwarg", "no_such_argument=1", "--timesteps", "10"])
+    assert "no_such_argument" in capsys.readouterr().err
+
+
 def test_shield_names_are_normalised():
     assert (
         check_shield(None) is None and check_shield("none") is None and check_shield("NONE") is None

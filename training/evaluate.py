@@ -667,6 +667,12 @@ def main(argv: Sequence[str] | None = None) -> Path:
         if not specs:
             raise ValueError("nothing to evaluate: give run folders and/or --planner goal")
         params = dict(parse_assignment(a) for a in args.shield_param)
+        for spec in specs:  # bad shield parameters fail here, with the shield's message
+            for s in shields:
+                variant = check_shield(s)
+                if variant is not None:
+                    merged = {**(spec.config.get("shield_params") or {}), **params}
+                    make_env(spec.env_id, variant, merged, spec.config.get("env_kwargs")).close()
     except (ValueError, FileNotFoundError) as err:
         parser.error(str(err))
     command = [

@@ -67,6 +67,7 @@ __all__ = [
     "MONITOR_KEYWORDS",
     "TrainResult",
     "build_vec_env",
+    "check_env_config",
     "load_hyperparams",
     "main",
     "ppo_kwargs",
@@ -255,6 +256,26 @@ def _validate(config: Mapping[str, Any]) -> None:
         raise ValueError(f"unknown normalize keys {sorted(unknown_norm)}")
 
 
+def check_env_config(config: Mapping[str, Any]) -> None:
+    """Build (and close) one environment of ``config`` in this process, so that a bad env
+    argument or shield parameter fails here with its message, not in a worker process.
+
+    Raises:
+        ValueError: the environment's or the shield's own error (e.g. an unknown filter
+            parameter, or parameters that break the RDCBF theorem's conditions).
+    """
+    try:
+        env = make_env(
+            config["env_id"],
+            shield=config["shield"],
+            shield_params=config["shield_params"],
+            env_kwargs=config["env_kwargs"],
+        )
+    except TypeError as err:
+        raise ValueError(f"invalid environment argument in env_kwargs: {err}") from err
+    env.close()
+
+
 def ppo_kwargs(config: Mapping[str, Any]) -> dict[str, Any]:
     """PPO's keyword arguments from ``config["ppo"]`` (activation names mapped to classes)."""
     kwargs = copy.deepcopy(dict(config["ppo"]))
@@ -350,6 +371,7 @@ def train(
     Returns:
         The paths of the model and the normalisation statistics, steps and wall time.
     """
+    check_env_config(config)
     run = Path(run_dir)
     run.mkdir(parents=True, exist_ok=True)
     config = copy.deepcopy(dict(config))
@@ -491,6 +513,8 @@ def main(argv: Sequence[str] | None = None) -> TrainResult:
             penalty_mode=args.penalty_mode,
             overrides=args.set,
         )
+        check_env_config(config)
+        ppo_kwargs(config)
     except (ValueError, OSError) as err:
         parser.error(str(err))
     run_dir = Path(args.run_dir) if args.run_dir else default_run_dir(config, args.runs_root)
