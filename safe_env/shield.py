@@ -153,6 +153,11 @@ class ShieldWrapper(gymnasium.Wrapper, EzPickle):
     def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
         obs, info = self.env.reset(**kwargs)
         self.filter.reset()
+        # Shapes are set once per episode; every step only moves them (update_obstacles).
+        base = self.env.unwrapped
+        self.filter.set_obstacles(
+            obstacles_from_states(base.measured_obstacles(), self.exact_cuboids)
+        )
         return obs, info
 
     def filter_action(self, action: Any) -> tuple[np.ndarray, np.ndarray, _rdcbf.Report]:
@@ -161,9 +166,9 @@ class ShieldWrapper(gymnasium.Wrapper, EzPickle):
         a = base._validate_action(action)
         u_nom = base.action_to_velocity(a)
         q, qdot = base.robot_state()
-        obstacles = obstacles_from_states(base.measured_obstacles(), self.exact_cuboids)
         start = time.perf_counter()
-        u_safe, report = self.filter.step(q, qdot, u_nom, base.control_dt, obstacles)
+        self.filter.update_obstacles(*base.measured_obstacle_arrays())
+        u_safe, report = self.filter.step(q, qdot, u_nom, base.control_dt)
         self.stats.record(report, time.perf_counter() - start)
         return u_nom, u_safe, report
 

@@ -378,6 +378,13 @@ class MobileManipulatorEnv(MujocoEnv, utils.EzPickle):
             for k, o in enumerate(self.scenario.obstacles)
         ]
 
+    def measured_obstacle_arrays(self) -> tuple[FloatArray, FloatArray]:
+        """``(positions, velocities)``, each (n_obstacles, 3), in the order of
+        :meth:`measured_obstacles`: the per-step part of the obstacle states (shapes and
+        orientations do not change), as fresh float64 arrays, without building the states."""
+        pos = self.data.mocap_pos[self._built.obstacle_mocap].astype(np.float64)
+        return pos, np.array(self._measured_vel, dtype=np.float64)
+
     @property
     def goal_index(self) -> int:
         """Index of the current goal (= number of goals once the task is complete)."""

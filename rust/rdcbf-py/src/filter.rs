@@ -280,6 +280,34 @@ impl PyFilter {
         obstacles_from_list(obstacles, &mut self.obstacles)
     }
 
+    /// Moves the stored obstacles: `positions` and `velocities` are `(n, 3)` for the `n`
+    /// stored obstacles, in the same order (each obstacle keeps its shape and orientation; the
+    /// position is the centre of a sphere, capsule axis, cuboid or plate). The fast way to feed
+    /// a moving scene: set the obstacles once, then update them every step.
+    fn update_obstacles(
+        &mut self,
+        positions: PyArrayLike2<'_, f64, AllowTypeChange>,
+        velocities: PyArrayLike2<'_, f64, AllowTypeChange>,
+    ) -> PyResult<()> {
+        let n = self.obstacles.len();
+        let (p, v) = (positions.as_array(), velocities.as_array());
+        for (name, shape) in [("positions", p.shape()), ("velocities", v.shape())] {
+            if shape != [n, 3] {
+                return Err(invalid(format!(
+                    "argument `{name}` has shape {shape:?}, expected ({n}, 3) for the {n} stored obstacles"
+                )));
+            }
+        }
+        for k in 0..n {
+            let pos = rdcbf::math::Point3::new(p[[k, 0]], p[[k, 1]], p[[k, 2]]);
+            let vel = rdcbf::math::Vector3::new(v[[k, 0]], v[[k, 1]], v[[k, 2]]);
+            self.obstacles[k] = self.obstacles[k]
+                .moved_to(&pos, &vel)
+                .map_err(|e| invalid(format!("{e} (obstacle {k})")))?;
+        }
+        Ok(())
+    }
+
     /// Number of stored obstacles.
     #[getter]
     fn n_obstacles(&self) -> usize {

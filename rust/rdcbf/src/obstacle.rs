@@ -180,6 +180,65 @@ impl Obstacle {
         }
     }
 
+    /// The obstacle's reference position: the centre of the sphere, of the capsule's axis, of
+    /// the cuboid or of the plate.
+    pub fn position(&self) -> Point3 {
+        match &self.shape {
+            Shape::Sphere { center, .. } => *center,
+            Shape::Capsule { a, b, .. } => nalgebra::center(a, b),
+            Shape::Cuboid { cuboid, .. } => cuboid.center,
+            Shape::Plate { rect } => rect.center,
+        }
+    }
+
+    /// The same obstacle moved so that its [`position`](Self::position) is `position`, with a
+    /// new measured velocity (shape, orientation and safe distance unchanged).
+    ///
+    /// # Example
+    /// ```
+    /// use rdcbf::obstacle::Obstacle;
+    /// use rdcbf::math::{Point3, Vector3};
+    /// let o = Obstacle::capsule(Point3::new(0.0, 0.0, 0.0), Point3::new(0.0, 0.0, 1.0), 0.1, Vector3::zeros()).unwrap();
+    /// let m = o.moved_to(&Point3::new(1.0, 0.0, 0.5), &Vector3::x()).unwrap();
+    /// assert_eq!(m.position(), Point3::new(1.0, 0.0, 0.5));
+    /// assert!(o.moved_to(&Point3::new(f64::NAN, 0.0, 0.0), &Vector3::x()).is_err());
+    /// ```
+    pub fn moved_to(&self, position: &Point3, velocity: &Vector3) -> Result<Self> {
+        ensure_all_finite("position", position.coords.iter())?;
+        ensure_all_finite("velocity", velocity.iter())?;
+        let offset = position - self.position();
+        let shape = match self.shape {
+            Shape::Sphere { center, radius } => Shape::Sphere {
+                center: center + offset,
+                radius,
+            },
+            Shape::Capsule { a, b, radius } => Shape::Capsule {
+                a: a + offset,
+                b: b + offset,
+                radius,
+            },
+            Shape::Cuboid {
+                cuboid,
+                model,
+                bbox,
+                core,
+            } => Shape::Cuboid {
+                cuboid: cuboid.translated(&offset),
+                model,
+                bbox,
+                core: core.translated(&offset),
+            },
+            Shape::Plate { rect } => Shape::Plate {
+                rect: rect.translated(&offset),
+            },
+        };
+        Ok(Self {
+            shape,
+            velocity: *velocity,
+            safe_distance: self.safe_distance,
+        })
+    }
+
     /// Closest points between the segment `p0`-`p1` and the obstacle's core shape (the centre
     /// point, the axis segment, the box or its rectangle R2, the plate) moved by `offset`.
     /// The obstacle's [`radius`](Self::radius) is not subtracted.
