@@ -1,9 +1,38 @@
-"""safe_env: an 8-DoF mobile manipulator in MuJoCo with a Rust RDCBF safety shield."""
+"""safe_env: an 8-DoF mobile manipulator in MuJoCo with a Rust RDCBF safety shield.
+
+``import safe_env`` registers ``safe_env/MobileManipulatorApproach-v0`` (the paper's scenario A)
+and ``safe_env/MobileManipulatorClutter-v0`` (scenario B); ``gymnasium.make(id,
+shield="rdcbf")`` wraps the environment in the shield.
+"""
 
 from safe_env import geometry
 from safe_env._rdcbf import __version__
 from safe_env.envs import register_envs
+from safe_env.errors import (
+    InfeasibleError,
+    InvalidInputError,
+    ModelError,
+    ParameterError,
+    RdcbfError,
+    SolverError,
+)
 
 register_envs()
 
-__all__ = ["__version__", "geometry", "register_envs"]
+from safe_env.planners import GoalPlanner  # noqa: E402  (after the registration)
+from safe_env.shield import ShieldStats, ShieldWrapper  # noqa: E402
+
+__all__ = [
+    "GoalPlanner",
+    "InfeasibleError",
+    "InvalidInputError",
+    "ModelError",
+    "ParameterError",
+    "RdcbfError",
+    "ShieldStats",
+    "ShieldWrapper",
+    "SolverError",
+    "__version__",
+    "geometry",
+    "register_envs",
+]
