@@ -238,3 +238,27 @@ def test_model_rejects_bad_specs(env):
         _rdcbf.RobotModel(bad, capsules)
     with pytest.raises(InvalidInputError, match=r"bodies\[0\] is missing the key `pos`"):
         _rdcbf.RobotModel([{k: v for k, v in bodies[0].items() if k != "pos"}], [])
+
+
+def test_update_obstacles_equals_rebuilding_them(env, filt):
+    states = env.measured_obstacles()
+    from safe_env.filter import obstacles_from_states
+
+    moved = filt.copy()
+    moved.set_obstacles(obstacles_from_states(states))
+    pos, vel = env.measured_obstacle_arrays()
+    shift = np.array([0.3, -0.2, 0.1])
+    moved.update_obstacles(pos + shift, 2.0 * vel)
+    rebuilt = [
+        type(s)(**{**s.__dict__, "position": s.position + shift, "velocity": 2.0 * s.velocity})
+        for s in states
+    ]
+    q, qdot = env.robot_state()
+    u_nom = np.full(8, 0.5)
+    a = moved.step(q, qdot, u_nom, 0.02)[0]
+    b = filt.copy().step(q, qdot, u_nom, 0.02, obstacles_from_states(rebuilt))[0]
+    assert np.allclose(a, b, atol=1e-12)
+    with pytest.raises(InvalidInputError, match="`positions` has shape"):
+        moved.update_obstacles(pos[:-1], vel[:-1])
+    with pytest.raises(InvalidInputError, match="position"):
+        moved.update_obstacles(np.full_like(pos, np.nan), vel)
