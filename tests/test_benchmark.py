@@ -119,7 +119,7 @@ def test_python_filter_agrees_with_the_native_filter(scenario):
     # command at its bound is held ~1e-5 inside it), not by the model.
     assert result["median_abs_du"] < 1e-4, result
     assert result["max_abs_du"] < 1e-3, result
-    for key in ("rust_step", "rust_with_conversion", "python"):
+    for key in ("rust_step", "rust_with_update", "python"):
         assert result[key]["p99_us"] >= result[key]["p50_us"] > 0.0
 
 

@@ -6,8 +6,9 @@ filter step against the same RDCBF QP written the way a Python user would write 
 1. **env steps/s** of scenarios A and B, unshielded and with the ``rdcbf`` shield, the
    GoalPlanner driving (time spent in ``env.step`` only);
 2. **filter time per step** on states logged from both scenarios (the GoalPlanner under the
-   shield): the native filter (``safe_env._rdcbf.Filter.step``, also with the per-step conversion
-   of the env's obstacle states) against :class:`PythonRDCBF`, the same constraints in
+   shield): the native filter as the shield drives it (obstacle shapes set once per episode,
+   ``Filter.update_obstacles`` then ``Filter.step`` every step) against :class:`PythonRDCBF`,
+   the same constraints in
    Python: forward kinematics from MuJoCo (``mj_kinematics`` + ``mj_comPos`` + ``mj_jac`` at the
    closest points), distances with vectorised numpy (point-segment, segment-segment,
    segment-rectangle for the cuboids' bounding boxes), the QP with the ``clarabel`` Python
@@ -686,10 +687,14 @@ def compare_filters(
                 if s.episode_start:
                     rust.reset()
                     py.reset()
+                    # The shield's path: shapes once per episode, positions every step.
+                    rust.set_obstacles(native.obstacles_from_states(s.obstacles, exact))
+                positions = np.array([o.position for o in s.obstacles], dtype=np.float64)
+                velocities = np.array([o.velocity for o in s.obstacles], dtype=np.float64)
                 t0 = time.perf_counter()
-                obstacles = native.obstacles_from_states(s.obstacles, exact)
+                rust.update_obstacles(positions, velocities)
                 t1 = time.perf_counter()
-                u_rust, report = rust.step(s.q, s.qdot, s.u_nom, s.dt, obstacles)
+                u_rust, report = rust.step(s.q, s.qdot, s.u_nom, s.dt)
                 t2 = time.perf_counter()
                 u_py, info = py.step(s.q, s.qdot, s.u_nom, s.obstacles, s.dt)
                 t3 = time.perf_counter()
@@ -725,7 +730,7 @@ def compare_filters(
         "repeats": repeats,
         "n_obstacles": len(log[0].obstacles) if log else 0,
         "rust_step": _percentiles(rust_step),
-        "rust_with_conversion": _percentiles(rust_total),
+        "rust_with_update": _percentiles(rust_total),
         "python": _percentiles(py_total),
         "python_barrier_terms": _percentiles(py_barrier),
         "python_qp": _percentiles(py_qp),
@@ -740,8 +745,8 @@ def compare_filters(
     result["ratio_python_over_rust_p50"] = (
         result["python"]["p50_us"] / result["rust_step"]["p50_us"]
     )
-    result["ratio_python_over_rust_with_conversion_p50"] = (
-        result["python"]["p50_us"] / result["rust_with_conversion"]["p50_us"]
+    result["ratio_python_over_rust_with_update_p50"] = (
+        result["python"]["p50_us"] / result["rust_with_update"]["p50_us"]
     )
     return result
 
@@ -799,6 +804,19 @@ def run_benchmark(
     return out
 
 
+#: The notes printed under the benchmark table.
+BENCHMARK_NOTES = (
+    "env steps/s: GoalPlanner driving, time in env.step only, best of the repeats",
+    "(the shielded env can be faster: fewer contacts to resolve).",
+    "Python / Rust: median time of the Python filter step over the native one, both from",
+    "the same measured state and obstacles; the native step excludes update_obstacles,",
+    "the per-step move of the obstacles that the shield also times, shown separately.",
+    "max abs du: largest (median) difference of the two safe commands over the logged",
+    "steps (clarabel's interior-point accuracy); max abs row diff: largest difference of",
+    "the QP rows and right-hand sides of the two filters.",
+)
+
+
 def format_benchmark(result: Mapping[str, Any]) -> str:
     """The printed summary: machine, env throughput, filter times and their ratios."""
     m = result["machine"]
@@ -808,7 +826,7 @@ def format_benchmark(result: Mapping[str, Any]) -> str:
         "versions: " + ", ".join(f"{k} {val}" for k, val in v.items()),
         "",
         "| scenario | obstacles | env steps/s (none) | env steps/s (rdcbf) | rdcbf / none |"
-        " Rust step p50/p99 [µs] | Rust + obstacle conversion p50 [µs] |"
+        " Rust step p50/p99 [µs] | Rust update_obstacles + step p50 [µs] |"
         " Python p50/p99 [µs] | Python barrier / QP p50 [µs] | Python / Rust |"
         " max abs du (median) | max abs row diff |",
         "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
@@ -820,7 +838,7 @@ def format_benchmark(result: Mapping[str, Any]) -> str:
             f"| {name} | {f['n_obstacles']} | {rates['none']:.0f} | {rates['rdcbf']:.0f} "
             f"| {rates['rdcbf'] / rates['none']:.2f} "
             f"| {f['rust_step']['p50_us']:.0f} / {f['rust_step']['p99_us']:.0f} "
-            f"| {f['rust_with_conversion']['p50_us']:.0f} "
+            f"| {f['rust_with_update']['p50_us']:.0f} "
             f"| {f['python']['p50_us']:.0f} / {f['python']['p99_us']:.0f} "
             f"| {f['python_barrier_terms']['p50_us']:.0f} / {f['python_qp']['p50_us']:.0f} "
             f"| x{f['ratio_python_over_rust_p50']:.1f} "
@@ -829,13 +847,7 @@ def format_benchmark(result: Mapping[str, Any]) -> str:
         )
     lines += [
         "",
-        "env steps/s: GoalPlanner driving, time in env.step only, best of the repeats (the "
-        "shielded env can be faster: fewer contacts to resolve). "
-        "Python / Rust: median time of the Python filter step over the native one (both from the "
-        "same measured state and obstacle list; the native time excludes the conversion of the "
-        "obstacle states, shown separately). max abs du: largest (median) difference of the two "
-        "safe commands over the logged steps (clarabel's interior-point accuracy); max abs row "
-        "diff: largest difference of the QP rows and right-hand sides of the two filters.",
+        " ".join(BENCHMARK_NOTES),
     ]
     return "\n".join(lines)
 
