@@ -5,7 +5,10 @@ and ``safe_env/MobileManipulatorClutter-v0`` (scenario B); ``gymnasium.make(id,
 shield="rdcbf")`` wraps the environment in the shield.
 """
 
-from safe_env import geometry
+from safe_env import (
+    _headless,  # noqa: F401  (first: see its docstring)
+    geometry,
+)
 from safe_env._rdcbf import __version__
 from safe_env.envs import register_envs
 from safe_env.errors import (
