@@ -25,18 +25,15 @@ use std::hint::black_box;
 use std::time::Duration;
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use filter_support::{filter, record, record_with, scenario_a, scenario_b, Recording};
+use filter_support::{filter, record, record_wide, scenario_a, scenario_b, Recording};
 use rdcbf::filter::Filter;
 use rdcbf::geometry::closest_points_segment_segment;
 use rdcbf::kinematics::FkState;
 use rdcbf::math::Real;
 use rdcbf::obstacle::Obstacle;
-use rdcbf::params::FilterParams;
 use rdcbf::qp::{ClarabelQp, ClarabelSettings, QpSettings, QpSolver};
 
 const STEPS: usize = 400;
-/// The activation distance (m) of the `scenario_b_wide` problem.
-const WIDE_ACTIVATION: Real = 2.0;
 
 /// Every closest-point query `Filter::build_constraints` makes, with the same bounding-sphere
 /// cull (kept in step with `filter.rs`; the bench checks the counts agree). Returns the number
@@ -162,14 +159,8 @@ fn bench_scenario(c: &mut Criterion, rec: &Recording) {
 fn bench(c: &mut Criterion) {
     bench_scenario(c, &record(scenario_a(), STEPS));
     bench_scenario(c, &record(scenario_b(), STEPS));
-    // Scenario B with pairs activated up to 2 m away: the paper's "more than 150 constraints".
-    let wide = FilterParams {
-        activation_distance: WIDE_ACTIVATION,
-        ..filter_support::params()
-    };
-    let mut rec = record_with(scenario_b(), STEPS, wide);
-    rec.scenario.name = "scenario_b_wide";
-    bench_scenario(c, &rec);
+    // Pairs activated up to 2 m away: the paper's "more than 150 constraints".
+    bench_scenario(c, &record_wide(STEPS));
 }
 
 criterion_group! {

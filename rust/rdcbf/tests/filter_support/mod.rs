@@ -422,6 +422,22 @@ pub fn record_with(scenario: Scenario, steps: usize, params: FilterParams) -> Re
     }
 }
 
+/// The activation distance (m) of the `scenario_b_wide` problem.
+pub const WIDE_ACTIVATION: Real = 2.0;
+
+/// Scenario B with pairs activated up to [`WIDE_ACTIVATION`] away (about 150 rows, the size of
+/// the paper's scenario B QP), named `scenario_b_wide`. The robot's motion is that of
+/// [`scenario_b`]: the extra rows are inactive.
+pub fn record_wide(steps: usize) -> Recording {
+    let wide = FilterParams {
+        activation_distance: WIDE_ACTIVATION,
+        ..params()
+    };
+    let mut rec = record_with(scenario_b(), steps, wide);
+    rec.scenario.name = "scenario_b_wide";
+    rec
+}
+
 /// Means and extremes of a recording's reports, for the bench's and tests' printouts.
 pub fn describe(rec: &Recording) -> String {
     let n = rec.steps.len() as Real;

@@ -1,0 +1,629 @@
+//! Unit tests of `Filter`: each constraint family doing its job in a small closed loop, the
+//! variants' use of obstacle velocity, the observer inside the filter, the report's counts,
+//! every row against an independent construction (point Jacobians, the geometry queries called
+//! directly, `phi` written out from DESIGN.md), and zero allocations per step after warm-up.
+
+mod filter_support;
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+
+use filter_support::{record, record_wide, scenario_a, scenario_b, start, Recording, DT};
+use rdcbf::filter::{Filter, Limits};
+use rdcbf::geometry::{
+    closest_points_point_segment, closest_points_segment_cuboid, closest_points_segment_rectangle,
+    closest_points_segment_segment,
+};
+use rdcbf::kinematics::{ur5e_on_holonomic_base, FkState, RobotModel};
+use rdcbf::math::{Jacobian, Point3, Real, Vector3, VectorN, NDOF};
+use rdcbf::obstacle::{CuboidModel, Obstacle, Shape};
+use rdcbf::params::{FilterParams, Variant};
+use rdcbf::qp::QpOutcome;
+
+// ---------------------------------------------------------------------------------------------
+// A counting allocator (per thread, so the harness's other threads do not count).
+
+struct Counting;
+
+thread_local! {
+    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
+}
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.with(|c| c.set(c.get() + 1));
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        ALLOCATIONS.with(|c| c.set(c.get() + 1));
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn allocations() -> usize {
+    ALLOCATIONS.with(|c| c.get())
+}
+
+// ---------------------------------------------------------------------------------------------
+// Helpers.
+
+fn bounds() -> Limits {
+    Limits::velocity(VectorN::repeat(-1.0), VectorN::repeat(1.0))
+}
+
+fn new_filter(params: FilterParams, limits: Limits) -> Filter {
+    Filter::new(ur5e_on_holonomic_base(), limits, params).expect("valid filter")
+}
+
+/// Parameters without the disturbance terms' constant margins (`omega0 = omega1 = 0`), so that
+/// rows are exactly `dh/dq . u >= -gamma h` plus the variant's obstacle terms.
+fn undisturbed(variant: Variant) -> FilterParams {
+    FilterParams {
+        variant,
+        omega0: 0.0,
+        omega1: 0.0,
+        ..FilterParams::default()
+    }
+}
+
+/// `phi` written out from DESIGN.md ("Safety function and RDCBF constraint").
+fn phi_reference(
+    p: &FilterParams,
+    h: Real,
+    dh_dq: &VectorN,
+    obstacle: Option<(Vector3, Vector3, Real)>,
+    d_hat: &VectorN,
+) -> Real {
+    let mut phi = p.gamma * h;
+    if let Some((dh_dp, v, eps_v)) = obstacle {
+        if p.variant != Variant::Cbf {
+            phi += dh_dp.dot(&v);
+        }
+        if matches!(p.variant, Variant::R2cbf | Variant::Rdcbf) {
+            phi -= (dh_dp.x.abs() + dh_dp.y.abs() + dh_dp.z.abs()) * eps_v;
+        }
+    }
+    if matches!(p.variant, Variant::R1cbf | Variant::Rdcbf) {
+        let chi = 4.0 * p.alpha - 2.0 * p.mu - 2.0 * p.gamma;
+        phi += dh_dq.dot(d_hat)
+            - p.omega1.powi(2) / (2.0 * p.mu * p.beta)
+            - p.beta * dh_dq.norm_squared() / chi;
+    }
+    phi
+}
+
+/// `w . J(point)` through the model's point Jacobian.
+fn gradient(model: &RobotModel, fk: &FkState, body: usize, point: &Point3, w: &Vector3) -> VectorN {
+    let mut jac = Jacobian::zeros();
+    model
+        .point_jacobian(fk, body, point, &mut jac)
+        .expect("jacobian");
+    jac.transpose() * w
+}
+
+/// The closest points `(d2, on segment, on shape)` between a segment and an obstacle's core
+/// shape moved by `offset`, through the geometry queries directly.
+fn closest(obs: &Obstacle, p0: &Point3, p1: &Point3, offset: &Vector3) -> (Real, Point3, Point3) {
+    match &obs.shape {
+        Shape::Sphere { center, .. } => {
+            let c = center + offset;
+            let r = closest_points_point_segment(&c, p0, p1);
+            (r.d2, r.point_on_segment, c)
+        }
+        Shape::Capsule { a, b, .. } => {
+            let r = closest_points_segment_segment(p0, p1, &(a + offset), &(b + offset));
+            (r.d2, r.point_a, r.point_b)
+        }
+        Shape::Cuboid {
+            cuboid,
+            model: CuboidModel::Exact,
+            ..
+        } => {
+            let r = closest_points_segment_cuboid(p0, p1, &cuboid.translated(offset));
+            (r.d2, r.point_on_segment, r.point_on_shape)
+        }
+        Shape::Cuboid {
+            model: CuboidModel::BoundingBox,
+            core,
+            ..
+        } => {
+            let r = closest_points_segment_rectangle(p0, p1, &core.translated(offset));
+            (r.d2, r.point_on_segment, r.point_on_shape)
+        }
+        Shape::Plate { rect } => {
+            let r = closest_points_segment_rectangle(p0, p1, &rect.translated(offset));
+            (r.d2, r.point_on_segment, r.point_on_shape)
+        }
+    }
+}
+
+/// What the filter should build for one state, from the documented semantics.
+struct Reference {
+    /// The rows `(a, b)` of `a . u >= b`, in the filter's order (obstacles, self-collision,
+    /// floor, joint limits, workspace).
+    rows: Vec<(VectorN, Real)>,
+    /// How many of them (the first ones) are obstacle rows.
+    n_obstacle_rows: usize,
+    /// Pairs that pass the bounding-sphere test.
+    n_evaluated: usize,
+    /// The smallest obstacle `h` among them.
+    h_min: Real,
+}
+
+fn reference_rows(
+    filter: &Filter,
+    q: &VectorN,
+    qdot: &VectorN,
+    obstacles: &[Obstacle],
+    d_hat: &VectorN,
+) -> Reference {
+    let (model, p, limits) = (filter.model(), *filter.params(), filter.limits());
+    let (horizon, robot_horizon) = if p.variant == Variant::Cbf {
+        (0.0, 0.0)
+    } else {
+        (p.horizon, p.robot_horizon)
+    };
+    let q_pred = q + qdot * robot_horizon;
+    let mut fk = FkState::new(model);
+    model.forward(&q_pred, &mut fk).expect("fk");
+    let mut rows = Vec::new();
+    let keep =
+        |a: &VectorN, b: Real, null_ok: bool| a.norm() > p.min_row_norm || (null_ok && b > 0.0);
+    let (mut n_evaluated, mut h_min) = (0, Real::INFINITY);
+    for obs in obstacles {
+        let offset = obs.velocity * horizon;
+        let (centre, radius) = obs.bounding_sphere();
+        let centre = centre + offset;
+        let extra = p.margin + obs.safe_distance;
+        for (i, cap) in model.capsules().iter().enumerate() {
+            let (a0, a1) = model.capsule_endpoints(&fk, i).expect("capsule");
+            let reach = 0.5 * (a1 - a0).norm() + cap.radius + extra;
+            if (nalgebra::center(&a0, &a1) - centre).norm() - reach - radius > p.activation_distance
+            {
+                continue;
+            }
+            n_evaluated += 1;
+            let (d2, on_link, on_obs) = closest(obs, &a0, &a1, &offset);
+            let big_r = cap.radius + obs.radius() + extra;
+            let h = d2 - big_r * big_r;
+            h_min = h_min.min(h);
+            if d2.sqrt() - big_r > p.activation_distance {
+                continue;
+            }
+            let w = (on_link - on_obs) * 2.0;
+            let a = gradient(model, &fk, cap.body, &on_link, &w);
+            let eps_v = p.eps_v_abs + p.eps_v_rel * obs.velocity.norm();
+            let phi = phi_reference(&p, h, &a, Some((-w, obs.velocity, eps_v)), d_hat);
+            if keep(&a, -phi, true) {
+                rows.push((a, -phi));
+            }
+        }
+    }
+    let n_obstacle_rows = rows.len();
+    if p.self_collision {
+        let caps = model.capsules();
+        for &(i, j) in filter.self_pairs() {
+            let (a0, a1) = model.capsule_endpoints(&fk, i).expect("capsule");
+            let (b0, b1) = model.capsule_endpoints(&fk, j).expect("capsule");
+            let r = closest_points_segment_segment(&a0, &a1, &b0, &b1);
+            let big_r = caps[i].radius + caps[j].radius + p.self_margin;
+            if r.d2.sqrt() - big_r > p.activation_distance {
+                continue;
+            }
+            let w = (r.point_a - r.point_b) * 2.0;
+            let a = gradient(model, &fk, caps[i].body, &r.point_a, &w)
+                - gradient(model, &fk, caps[j].body, &r.point_b, &w);
+            let phi = phi_reference(&p, r.d2 - big_r * big_r, &a, None, d_hat);
+            if keep(&a, -phi, false) {
+                rows.push((a, -phi));
+            }
+        }
+    }
+    if p.floor {
+        for (i, cap) in model.capsules().iter().enumerate() {
+            let (a0, a1) = model.capsule_endpoints(&fk, i).expect("capsule");
+            let low = if a0.z <= a1.z { a0 } else { a1 };
+            let h = low.z - cap.radius - p.floor_margin;
+            if h > p.activation_distance {
+                continue;
+            }
+            let a = gradient(model, &fk, cap.body, &low, &Vector3::z());
+            let phi = phi_reference(&p, h, &a, None, d_hat);
+            if keep(&a, -phi, false) {
+                rows.push((a, -phi));
+            }
+        }
+    }
+    let mut unit_rows = |k: usize, lo: Real, hi: Real| {
+        let e = VectorN::from_fn(|r, _| if r == k { 1.0 } else { 0.0 });
+        rows.push((e, -phi_reference(&p, q_pred[k] - lo, &e, None, d_hat)));
+        rows.push((-e, -phi_reference(&p, hi - q_pred[k], &-e, None, d_hat)));
+    };
+    if p.joint_limits {
+        for k in 0..NDOF {
+            if let Some((lo, hi)) = limits.position[k] {
+                unit_rows(k, lo, hi);
+            }
+        }
+    }
+    if let Some([x0, x1, y0, y1]) = limits.workspace {
+        unit_rows(0, x0, x1);
+        unit_rows(1, y0, y1);
+    }
+    Reference {
+        rows,
+        n_obstacle_rows,
+        n_evaluated,
+        h_min,
+    }
+}
+
+fn close(a: Real, b: Real, tol: Real) -> bool {
+    (a - b).abs() <= tol * (1.0 + a.abs().max(b.abs()))
+}
+
+/// The filter's rows after a step equal [`reference_rows`] (same order, 1e-10 relative).
+fn assert_rows_match(filter: &Filter, q: &VectorN, qdot: &VectorN, obstacles: &[Obstacle]) {
+    let rows = reference_rows(filter, q, qdot, obstacles, filter.disturbance_estimate()).rows;
+    let cons = filter.constraints();
+    assert_eq!(cons.len(), rows.len(), "row count");
+    for (k, (row, (a, b))) in cons.iter().zip(&rows).enumerate() {
+        let da = (row.a - a).amax();
+        assert!(
+            da <= 1e-10 * (1.0 + a.amax()),
+            "row {k}: a = {:?}, reference {:?}",
+            row.a.as_slice(),
+            a.as_slice()
+        );
+        assert!(
+            close(row.b, *b, 1e-10),
+            "row {k}: b = {}, reference {b}",
+            row.b
+        );
+    }
+}
+
+/// The lowest point of the arm's capsule surfaces (all but the base's) above the floor.
+fn arm_clearance(model: &RobotModel, fk: &mut FkState, q: &VectorN) -> Real {
+    model.forward(q, fk).expect("fk");
+    model
+        .capsules()
+        .iter()
+        .enumerate()
+        .filter(|(_, c)| c.body != 0)
+        .map(|(i, c)| {
+            let [a, b] = fk.capsule_segments()[i];
+            a.z.min(b.z) - c.radius
+        })
+        .fold(Real::INFINITY, Real::min)
+}
+
+// ---------------------------------------------------------------------------------------------
+// Obstacles.
+
+#[test]
+fn a_far_obstacle_leaves_the_command_untouched() {
+    let mut f = new_filter(FilterParams::default(), bounds());
+    let far = Obstacle::sphere(
+        Point3::new(8.0, 3.0, 0.5),
+        0.2,
+        Vector3::new(-0.5, 0.0, 0.0),
+    )
+    .expect("sphere");
+    let q = start();
+    let u_nom = VectorN::from_column_slice(&[0.4, -0.2, 0.1, 0.2, -0.1, 0.3, 0.0, -0.5]);
+    let (u, report) = f
+        .step(&q, &VectorN::zeros(), &u_nom, &[far], DT)
+        .expect("step");
+    assert_eq!(u, u_nom);
+    assert!(!report.intervened, "{report:?}");
+    assert_eq!(report.correction, 0.0);
+    assert_eq!(report.outcome, QpOutcome::Solved);
+    assert_eq!((report.n_candidates, report.n_evaluated), (11, 0));
+    assert_eq!(report.h_min, Real::INFINITY);
+}
+
+#[test]
+fn an_obstacle_ahead_makes_the_filter_intervene_and_its_rows_hold() {
+    let p = FilterParams::default();
+    let mut f = new_filter(p, bounds());
+    // A ball 0.2 m ahead of the base's front face, coming closer.
+    let ball = Obstacle::sphere(
+        Point3::new(0.7, 0.0, 0.3),
+        0.1,
+        Vector3::new(-0.2, 0.0, 0.0),
+    )
+    .expect("sphere");
+    let (q, qdot) = (start(), VectorN::zeros());
+    let mut u_nom = VectorN::zeros();
+    u_nom[0] = 1.0;
+    let (u, report) = f.step(&q, &qdot, &u_nom, &[ball], DT).expect("step");
+    assert!(report.intervened && u[0] < 0.5, "u = {u:?}, {report:?}");
+    assert_eq!(report.outcome, QpOutcome::Solved);
+    assert_rows_match(&f, &q, &qdot, &[ball]);
+
+    // Every obstacle barrier of the reference holds at u, and one is active.
+    let reference = reference_rows(&f, &q, &qdot, &[ball], &VectorN::zeros());
+    assert_eq!(report.n_evaluated, reference.n_evaluated);
+    assert!(close(report.h_min, reference.h_min, 1e-12));
+    assert!(
+        reference.n_obstacle_rows >= 3,
+        "{}",
+        reference.n_obstacle_rows
+    );
+    let mut tightest = Real::INFINITY;
+    for (a, b) in &reference.rows[..reference.n_obstacle_rows] {
+        let slack = (a.dot(&u) - b) / a.norm();
+        assert!(slack >= -1e-7, "row violated by {slack}");
+        tightest = tightest.min(slack);
+    }
+    assert!(tightest.abs() < 1e-9, "no obstacle row active: {tightest}");
+}
+
+#[test]
+fn cbf_ignores_the_obstacle_velocity_and_dcbf_uses_it() {
+    let (q, qdot) = (start(), VectorN::zeros());
+    let mut u_nom = VectorN::zeros();
+    u_nom[0] = 1.0;
+    let at = |v: Real| {
+        Obstacle::sphere(Point3::new(1.0, 0.0, 0.3), 0.1, Vector3::new(v, 0.0, 0.0))
+            .expect("sphere")
+    };
+    let command = |variant: Variant, v: Real| {
+        let mut f = new_filter(undisturbed(variant), bounds());
+        f.step(&q, &qdot, &u_nom, &[at(v)], DT).expect("step").0
+    };
+    assert_eq!(command(Variant::Cbf, -1.0), command(Variant::Cbf, 0.0));
+    let (moving, fixed) = (command(Variant::Dcbf, -1.0), command(Variant::Dcbf, 0.0));
+    assert!(moving[0] < fixed[0] - 0.1, "dcbf: {moving:?} vs {fixed:?}");
+
+    // In a closed loop toward a ball that approaches, dcbf starts braking earlier.
+    let first_intervention = |variant: Variant| {
+        let mut f = new_filter(undisturbed(variant), bounds());
+        let (mut q, mut centre) = (start(), Point3::new(3.5, 0.0, 0.3));
+        let v = Vector3::new(-0.5, 0.0, 0.0);
+        for k in 0..400 {
+            let ball = Obstacle::sphere(centre, 0.1, v).expect("sphere");
+            let mut u_nom = VectorN::zeros();
+            u_nom[0] = 0.3;
+            let (u, report) = f
+                .step(&q, &VectorN::zeros(), &u_nom, &[ball], DT)
+                .expect("step");
+            if report.intervened {
+                return k;
+            }
+            q += u * DT;
+            centre += v * DT;
+        }
+        panic!("{variant:?} never intervened");
+    };
+    let (cbf, dcbf) = (
+        first_intervention(Variant::Cbf),
+        first_intervention(Variant::Dcbf),
+    );
+    println!("first intervention: cbf at step {cbf}, dcbf at step {dcbf}");
+    assert!(dcbf + 5 < cbf, "dcbf at {dcbf}, cbf at {cbf}");
+}
+
+// ---------------------------------------------------------------------------------------------
+// Joint limits and the floor.
+
+#[test]
+fn joint_limit_rows_stop_a_joint_at_its_limit() {
+    let mut limits = bounds();
+    let (lo, hi) = (-1.0, 1.0);
+    limits.position[7] = Some((lo, hi));
+    let mut f = new_filter(FilterParams::default(), limits);
+    let mut q = start();
+    q[7] = 0.5;
+    let mut u_nom = VectorN::zeros();
+    u_nom[7] = 1.0;
+    let mut highest = Real::NEG_INFINITY;
+    for _ in 0..300 {
+        let (u, _) = f
+            .step(&q, &VectorN::zeros(), &u_nom, &[], DT)
+            .expect("step");
+        q += u * DT;
+        highest = highest.max(q[7]);
+    }
+    assert!(highest < hi, "joint 7 reached {highest}");
+    assert!(q[7] > hi - 0.05, "joint 7 stopped at {} (limit {hi})", q[7]);
+
+    // Without the rows the same command drives it past the limit.
+    let mut free = new_filter(
+        FilterParams {
+            joint_limits: false,
+            ..FilterParams::default()
+        },
+        limits,
+    );
+    let (u, _) = free
+        .step(&q, &VectorN::zeros(), &u_nom, &[], DT)
+        .expect("step");
+    assert_eq!(u[7], 1.0);
+}
+
+#[test]
+fn floor_rows_keep_the_arm_above_the_floor() {
+    let model = ur5e_on_holonomic_base();
+    let mut fk = FkState::new(&model);
+    // A posture that puts the gripper through the floor ahead of the base: shoulder turned
+    // forward, upper arm pointing down.
+    let mut target = start();
+    target[2] = std::f64::consts::PI;
+    target[3] = 1.2;
+    target[4] = 0.3;
+    let run = |floor: bool, fk: &mut FkState| {
+        let params = FilterParams {
+            floor,
+            self_collision: false,
+            ..FilterParams::default()
+        };
+        let mut f = new_filter(params, bounds());
+        let mut q = start();
+        let mut lowest = Real::INFINITY;
+        for _ in 0..400 {
+            let u_nom = (target - q) * 2.0;
+            let (u, _) = f
+                .step(&q, &VectorN::zeros(), &u_nom, &[], DT)
+                .expect("step");
+            q += u * DT;
+            lowest = lowest.min(arm_clearance(&model, fk, &q));
+        }
+        lowest
+    };
+    let unfiltered = run(false, &mut fk);
+    assert!(
+        unfiltered < -0.05,
+        "the target must cross the floor: {unfiltered}"
+    );
+    let filtered = run(true, &mut fk);
+    println!("lowest arm point: {unfiltered:.3} without floor rows, {filtered:.4} with");
+    assert!(filtered >= 0.0, "the arm went {filtered} below the floor");
+}
+
+// ---------------------------------------------------------------------------------------------
+// The observer inside the filter.
+
+#[test]
+fn the_observer_estimate_converges_to_a_constant_disturbance_and_reset_clears_it() {
+    let mut f = new_filter(FilterParams::default(), bounds());
+    let d = VectorN::from_column_slice(&[0.05, -0.1, 0.2, -0.15, 0.1, 0.0, -0.2, 0.3]);
+    let (mut q, mut qdot) = (start(), VectorN::zeros());
+    let u_nom = VectorN::from_column_slice(&[0.2, 0.1, 0.0, 0.0, 0.1, -0.1, 0.2, 0.0]);
+    for _ in 0..200 {
+        let (u, _) = f.step(&q, &qdot, &u_nom, &[], DT).expect("step");
+        q += (u + d) * DT;
+        qdot = u + d;
+    }
+    let error = (f.disturbance_estimate() - d).amax();
+    assert!(error < 1e-9, "estimate off by {error}");
+
+    f.reset();
+    assert_eq!(*f.disturbance_estimate(), VectorN::zeros());
+    // The first step after a reset has no previous state: the estimate stays zero.
+    f.step(&q, &VectorN::zeros(), &u_nom, &[], DT)
+        .expect("step");
+    assert_eq!(*f.disturbance_estimate(), VectorN::zeros());
+    // The second one starts estimating again.
+    let (u, _) = f
+        .step(&q, &VectorN::zeros(), &u_nom, &[], DT)
+        .expect("step");
+    let q_next = q + (u + d) * DT;
+    f.step(&q_next, &VectorN::zeros(), &u_nom, &[], DT)
+        .expect("step");
+    assert!(f.disturbance_estimate().amax() > 0.0);
+}
+
+// ---------------------------------------------------------------------------------------------
+// Logged closed-loop runs: report counts, rows against the reference.
+
+fn recordings() -> Vec<Recording> {
+    vec![
+        record(scenario_a(), 300),
+        record(scenario_b(), 300),
+        record_wide(300),
+    ]
+}
+
+#[test]
+fn report_counts_are_consistent_on_logged_runs() {
+    for rec in recordings() {
+        println!("{}", filter_support::describe(&rec));
+        let n_capsules = ur5e_on_holonomic_base().n_capsules();
+        let mut intervened = 0;
+        for s in &rec.steps {
+            let r = &s.report;
+            assert_eq!(r.n_candidates, s.obstacles.len() * n_capsules);
+            assert!(r.n_evaluated <= r.n_candidates, "{r:?}");
+            assert!(r.n_active <= r.n_constraints, "{r:?}");
+            assert_eq!(r.n_constraints, s.constraints.len());
+            assert!(close(r.correction, (s.u - s.u_nom).norm(), 1e-15));
+            assert_eq!(
+                r.intervened,
+                r.correction > rec.params.intervention_tolerance
+            );
+            assert!(r.max_violation <= 1e-7 && r.slack == 0.0, "{r:?}");
+            intervened += usize::from(r.intervened);
+        }
+        assert!(
+            intervened > 0,
+            "{}: the run never needed the filter",
+            rec.scenario.name
+        );
+    }
+}
+
+#[test]
+fn rows_and_h_min_match_an_independent_construction_on_logged_runs() {
+    for rec in recordings() {
+        let mut f = filter_support::filter(rec.limits, rec.params);
+        let mut rows = 0;
+        for s in &rec.steps {
+            let (u, report) = f
+                .step(&s.q, &s.qdot, &s.u_nom, &s.obstacles, s.dt)
+                .expect("step");
+            assert_eq!(u, s.u, "replaying the log gives the logged command");
+            assert_rows_match(&f, &s.q, &s.qdot, &s.obstacles);
+            let reference =
+                reference_rows(&f, &s.q, &s.qdot, &s.obstacles, f.disturbance_estimate());
+            assert_eq!(report.n_evaluated, reference.n_evaluated);
+            assert!(
+                close(report.h_min, reference.h_min, 1e-12),
+                "{} vs {}",
+                report.h_min,
+                reference.h_min
+            );
+            rows += report.n_constraints;
+        }
+        println!("{}: {rows} rows checked", rec.scenario.name);
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// No allocation in the step.
+
+#[test]
+fn the_counter_counts() {
+    let before = allocations();
+    let v: Vec<u8> = Vec::with_capacity(16);
+    assert_eq!(allocations(), before + 1);
+    drop(v);
+}
+
+#[test]
+fn a_step_allocates_nothing_after_warm_up() {
+    for rec in recordings() {
+        let mut f = filter_support::filter(rec.limits, rec.params);
+        for s in rec.steps.iter().take(20) {
+            f.step(&s.q, &s.qdot, &s.u_nom, &s.obstacles, s.dt)
+                .expect("step");
+        }
+        let before = allocations();
+        let mut solved = 0;
+        for s in &rec.steps {
+            let (_, report) = f
+                .step(&s.q, &s.qdot, &s.u_nom, &s.obstacles, s.dt)
+                .expect("step");
+            solved += usize::from(report.outcome == QpOutcome::Solved);
+        }
+        let counted = allocations() - before;
+        println!(
+            "{}: {counted} allocations in {} steps ({solved} on the fast path)",
+            rec.scenario.name,
+            rec.steps.len()
+        );
+        assert_eq!(
+            solved,
+            rec.steps.len(),
+            "the log must stay on the fast path"
+        );
+        assert_eq!(counted, 0, "{}: {counted} allocations", rec.scenario.name);
+    }
+}
