@@ -1,7 +1,7 @@
 //! The RDCBF safety filter: owns the robot model, the observer and the solver workspaces, and
 //! turns a nominal command into the closest command that keeps every barrier.
 
-use crate::barrier::{add_point_gradient, phi};
+use crate::barrier::{JointColumns, PhiTerms};
 use crate::error::{ensure_all_finite, ensure_finite, RdcbfError, Result};
 use crate::kinematics::{FkState, RobotModel};
 use crate::math::{Point3, Real, Vector3, VectorN, NDOF};
@@ -139,6 +139,10 @@ pub struct Filter {
     constraints: Constraints,
     solver: QpSolver,
     previous: Option<(VectorN, VectorN)>,
+    /// Per-capsule bounding spheres of the current step (one per capsule, filled in place).
+    spheres: Vec<CapsuleSphere>,
+    /// The joint columns of the current step, for the barrier gradients.
+    columns: JointColumns,
 }
 
 impl Filter {
@@ -173,6 +177,7 @@ impl Filter {
             });
         }
         let fk = FkState::new(&model);
+        let columns = JointColumns::new(&model, &fk);
         let observer = DisturbanceObserver::new(params.alpha)?;
         let capacity = 64 + n * 32 + self_pairs.len();
         Ok(Self {
@@ -185,6 +190,8 @@ impl Filter {
             params,
             self_pairs,
             previous: None,
+            spheres: vec![CapsuleSphere::new(&Point3::origin(), &Point3::origin(), 0.0); n],
+            columns,
         })
     }
 
@@ -303,11 +310,16 @@ impl Filter {
         };
         let q_pred = q + qdot * robot_horizon;
         self.model.forward(&q_pred, &mut self.fk)?;
+        self.columns.update(&self.model, &self.fk);
         let d_hat = *self.observer.estimate();
+        let terms = PhiTerms::new(&p);
         self.constraints.clear();
         let (mut n_evaluated, mut h_min) = (0, Real::INFINITY);
         let capsules = self.model.capsules();
         let segments = self.fk.capsule_segments();
+        for ((sphere, cap), [a0, a1]) in self.spheres.iter_mut().zip(capsules).zip(segments) {
+            *sphere = CapsuleSphere::new(a0, a1, cap.radius);
+        }
 
         for (j, obs) in obstacles.iter().enumerate() {
             let offset = obs.velocity * horizon;
@@ -315,15 +327,15 @@ impl Filter {
             let centre = centre + offset;
             let eps_v = p.eps_v_abs + p.eps_v_rel * obs.velocity.norm();
             let dh_dp_scale = p.margin + obs.safe_distance;
-            for (i, cap) in capsules.iter().enumerate() {
-                let [a0, a1] = segments[i];
-                let reach = 0.5 * (a1 - a0).norm() + cap.radius + dh_dp_scale;
-                let gap = (nalgebra::center(&a0, &a1) - centre).norm() - reach - radius;
+            let parts = capsules.iter().zip(segments).zip(&self.spheres);
+            for (i, ((cap, [a0, a1]), sphere)) in parts.enumerate() {
+                let reach = sphere.reach + dh_dp_scale;
+                let gap = (sphere.centre - centre).norm() - reach - radius;
                 if gap > p.activation_distance {
                     continue;
                 }
                 n_evaluated += 1;
-                let res = obs.closest_to_segment(&a0, &a1, &offset);
+                let res = obs.closest_to_segment(a0, a1, &offset);
                 let big_r = cap.radius + obs.radius() + dh_dp_scale;
                 let h = res.d2 - big_r * big_r;
                 h_min = h_min.min(h);
@@ -332,20 +344,20 @@ impl Filter {
                 }
                 let w: Vector3 = (res.point_on_segment - res.point_on_shape) * 2.0;
                 let mut dh_dq = VectorN::zeros();
-                add_point_gradient(
+                self.columns.add_point_gradient(
                     &self.model,
-                    &self.fk,
                     cap.body,
                     &res.point_on_segment,
                     &w,
                     &mut dh_dq,
                 );
                 let dh_dp = -w;
-                let phi = phi(&p, h, &dh_dq, Some((&dh_dp, &obs.velocity, eps_v)), &d_hat);
+                let n2 = dh_dq.norm_squared();
+                let phi = terms.eval(h, &dh_dq, n2, Some((&dh_dp, &obs.velocity, eps_v)), &d_hat);
                 push_row(
                     &mut self.constraints,
                     p.min_row_norm,
-                    &dh_dq,
+                    (&dh_dq, n2.sqrt()),
                     phi,
                     tag::pair(tag::OBSTACLE, i, j),
                     true,
@@ -355,36 +367,38 @@ impl Filter {
 
         if p.self_collision {
             for (k, &(i, j)) in self.self_pairs.iter().enumerate() {
-                let ([a0, a1], [b0, b1]) = (segments[i], segments[j]);
+                let (Some(ci), Some(cj)) = (capsules.get(i), capsules.get(j)) else {
+                    continue;
+                };
+                let (Some(&[a0, a1]), Some(&[b0, b1])) = (segments.get(i), segments.get(j)) else {
+                    continue;
+                };
+                let big_r = ci.radius + cj.radius + p.self_margin;
+                if let (Some(si), Some(sj)) = (self.spheres.get(i), self.spheres.get(j)) {
+                    if si.lower_bound(sj) - big_r > p.activation_distance + SELF_CULL_SLACK {
+                        continue;
+                    }
+                }
                 let res = crate::geometry::closest_points_segment_segment(&a0, &a1, &b0, &b1);
-                let big_r = capsules[i].radius + capsules[j].radius + p.self_margin;
                 if res.d2.sqrt() - big_r > p.activation_distance {
                     continue;
                 }
                 let h = res.d2 - big_r * big_r;
                 let w: Vector3 = (res.point_a - res.point_b) * 2.0;
                 let mut dh_dq = VectorN::zeros();
-                add_point_gradient(
+                self.columns.add_pair_gradient(
                     &self.model,
-                    &self.fk,
-                    capsules[i].body,
-                    &res.point_a,
+                    (ci.body, &res.point_a),
+                    (cj.body, &res.point_b),
                     &w,
                     &mut dh_dq,
                 );
-                add_point_gradient(
-                    &self.model,
-                    &self.fk,
-                    capsules[j].body,
-                    &res.point_b,
-                    &(-w),
-                    &mut dh_dq,
-                );
-                let phi = phi(&p, h, &dh_dq, None, &d_hat);
+                let n2 = dh_dq.norm_squared();
+                let phi = terms.eval(h, &dh_dq, n2, None, &d_hat);
                 push_row(
                     &mut self.constraints,
                     p.min_row_norm,
-                    &dh_dq,
+                    (&dh_dq, n2.sqrt()),
                     phi,
                     tag::pair(tag::SELF, k, 0),
                     false,
@@ -393,27 +407,26 @@ impl Filter {
         }
 
         if p.floor {
-            for (i, cap) in capsules.iter().enumerate() {
-                let [a0, a1] = segments[i];
-                let low: Point3 = if a0.z <= a1.z { a0 } else { a1 };
+            for (i, (cap, [a0, a1])) in capsules.iter().zip(segments).enumerate() {
+                let low: Point3 = if a0.z <= a1.z { *a0 } else { *a1 };
                 let h = low.z - cap.radius - p.floor_margin;
                 if h > p.activation_distance {
                     continue;
                 }
                 let mut dh_dq = VectorN::zeros();
-                add_point_gradient(
+                self.columns.add_point_gradient(
                     &self.model,
-                    &self.fk,
                     cap.body,
                     &low,
                     &Vector3::z(),
                     &mut dh_dq,
                 );
-                let phi = phi(&p, h, &dh_dq, None, &d_hat);
+                let n2 = dh_dq.norm_squared();
+                let phi = terms.eval(h, &dh_dq, n2, None, &d_hat);
                 push_row(
                     &mut self.constraints,
                     p.min_row_norm,
-                    &dh_dq,
+                    (&dh_dq, n2.sqrt()),
                     phi,
                     tag::pair(tag::FLOOR, i, 0),
                     false,
@@ -421,58 +434,73 @@ impl Filter {
             }
         }
 
+        // Joint-limit and workspace barriers `q_k - lo` and `hi - q_k`: rows `+-e_k` of norm 1.
+        let mut push_range = |k: usize, lo: Real, hi: Real, kind: u64| {
+            let mut e = VectorN::zeros();
+            e[k] = 1.0;
+            let phi_lo = terms.eval_unit(q_pred[k] - lo, d_hat[k]);
+            push_row(
+                &mut self.constraints,
+                p.min_row_norm,
+                (&e, 1.0),
+                phi_lo,
+                tag::pair(kind, k, 0),
+                false,
+            );
+            let phi_hi = terms.eval_unit(hi - q_pred[k], -d_hat[k]);
+            push_row(
+                &mut self.constraints,
+                p.min_row_norm,
+                (&(-e), 1.0),
+                phi_hi,
+                tag::pair(kind, k, 1),
+                false,
+            );
+        };
         if p.joint_limits {
-            for k in 0..NDOF {
-                if let Some((lo, hi)) = self.limits.position[k] {
-                    let mut e = VectorN::zeros();
-                    e[k] = 1.0;
-                    let phi_lo = phi(&p, q_pred[k] - lo, &e, None, &d_hat);
-                    push_row(
-                        &mut self.constraints,
-                        p.min_row_norm,
-                        &e,
-                        phi_lo,
-                        tag::pair(tag::LIMIT, k, 0),
-                        false,
-                    );
-                    let phi_hi = phi(&p, hi - q_pred[k], &(-e), None, &d_hat);
-                    push_row(
-                        &mut self.constraints,
-                        p.min_row_norm,
-                        &(-e),
-                        phi_hi,
-                        tag::pair(tag::LIMIT, k, 1),
-                        false,
-                    );
+            for (k, range) in self.limits.position.iter().enumerate() {
+                if let Some((lo, hi)) = *range {
+                    push_range(k, lo, hi, tag::LIMIT);
                 }
             }
         }
-
         if let Some([x_min, x_max, y_min, y_max]) = self.limits.workspace {
-            for (k, lo, hi) in [(0, x_min, x_max), (1, y_min, y_max)] {
-                let mut e = VectorN::zeros();
-                e[k] = 1.0;
-                let phi_lo = phi(&p, q_pred[k] - lo, &e, None, &d_hat);
-                push_row(
-                    &mut self.constraints,
-                    p.min_row_norm,
-                    &e,
-                    phi_lo,
-                    tag::pair(tag::WORKSPACE, k, 0),
-                    false,
-                );
-                let phi_hi = phi(&p, hi - q_pred[k], &(-e), None, &d_hat);
-                push_row(
-                    &mut self.constraints,
-                    p.min_row_norm,
-                    &(-e),
-                    phi_hi,
-                    tag::pair(tag::WORKSPACE, k, 1),
-                    false,
-                );
-            }
+            push_range(0, x_min, x_max, tag::WORKSPACE);
+            push_range(1, y_min, y_max, tag::WORKSPACE);
         }
         Ok((n_evaluated, h_min))
+    }
+}
+
+/// How much farther (m) than the activation distance a self-collision pair's bounding-sphere
+/// bound must be before the pair is skipped without its exact query: far above the rounding
+/// of the bound (`~1e-16` of the coordinates), so the cull never drops a pair the exact test
+/// would keep.
+const SELF_CULL_SLACK: Real = 1e-9;
+
+/// A capsule's bounding sphere for one step: the segment's midpoint, half its length, and half
+/// its length plus the capsule radius (the sphere's radius).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct CapsuleSphere {
+    centre: Point3,
+    half_length: Real,
+    reach: Real,
+}
+
+impl CapsuleSphere {
+    fn new(a0: &Point3, a1: &Point3, radius: Real) -> Self {
+        let half_length = 0.5 * (a1 - a0).norm();
+        Self {
+            centre: nalgebra::center(a0, a1),
+            half_length,
+            reach: half_length + radius,
+        }
+    }
+
+    /// A lower bound on the distance between the two segments: every point of a segment is
+    /// within half its length of its midpoint.
+    fn lower_bound(&self, other: &Self) -> Real {
+        (self.centre - other.centre).norm() - self.half_length - other.half_length
     }
 }
 
@@ -480,15 +508,17 @@ impl Filter {
 /// affect: for obstacles (`keep_null`) it stays in when violated (`phi < 0`), which makes the QP
 /// infeasible and the relaxed QP reports the slack honestly; for self-collision, floor and limit
 /// barriers of links that cannot move in that direction it is dropped.
+///
+/// The gradient comes with its norm, which the caller has at hand.
 fn push_row(
     constraints: &mut Constraints,
     min_row_norm: Real,
-    dh_dq: &VectorN,
+    (dh_dq, norm): (&VectorN, Real),
     phi: Real,
     tag: u64,
     keep_null: bool,
 ) {
-    if dh_dq.norm() > min_row_norm || (keep_null && phi < 0.0) {
+    if norm > min_row_norm || (keep_null && phi < 0.0) {
         constraints.push(dh_dq, -phi, tag);
     }
 }
