@@ -21,13 +21,15 @@ use nalgebra::{Translation3, Unit};
 
 use super::model::{JointKind, RobotModel};
 use crate::error::{ensure_all_finite, RdcbfError, Result};
-use crate::math::{Isometry3, Jacobian, Point3, UnitQuaternion, Vector3, VectorN};
+use crate::math::{Isometry3, Jacobian, Matrix3, Point3, UnitQuaternion, Vector3, VectorN};
 
 /// Preallocated results of [`RobotModel::forward`]: world poses of the bodies, world anchors and
 /// axes of the joints (by global joint index), world endpoints of the capsules.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FkState {
     body_poses: Vec<Isometry3>,
+    /// The rotation matrices of `body_poses`, for rotating vectors.
+    body_rotations: Vec<Matrix3>,
     joint_anchors: Vec<Point3>,
     joint_axes: Vec<Vector3>,
     capsule_segments: Vec<[Point3; 2]>,
@@ -46,6 +48,7 @@ impl FkState {
     pub fn new(model: &RobotModel) -> Self {
         let mut state = Self {
             body_poses: Vec::new(),
+            body_rotations: Vec::new(),
             joint_anchors: Vec::new(),
             joint_axes: Vec::new(),
             capsule_segments: Vec::new(),
@@ -82,6 +85,7 @@ impl FkState {
     /// Whether the buffers have the sizes `model` needs.
     fn fits(&self, model: &RobotModel) -> bool {
         self.body_poses.len() == model.bodies.len()
+            && self.body_rotations.len() == model.bodies.len()
             && self.joint_anchors.len() == model.joints.len()
             && self.joint_axes.len() == model.joints.len()
             && self.capsule_segments.len() == model.capsules.len()
@@ -93,6 +97,8 @@ impl FkState {
             let origin = Point3::origin();
             self.body_poses
                 .resize(model.bodies.len(), Isometry3::identity());
+            self.body_rotations
+                .resize(model.bodies.len(), Matrix3::identity());
             self.joint_anchors.resize(model.joints.len(), origin);
             self.joint_axes.resize(model.joints.len(), Vector3::zeros());
             self.capsule_segments
@@ -134,13 +140,21 @@ impl RobotModel {
     }
 
     /// [`forward`](Self::forward) without the finiteness check.
+    ///
+    /// Orientations are composed as quaternions (they are the output), while vectors are
+    /// rotated by each body's rotation matrix, formed once per body: the children's offsets
+    /// and the capsule endpoints cost a matrix-vector product each instead of a quaternion
+    /// sandwich. Joints with a zero anchor (the usual case) skip the anchor's rotations.
     fn forward_finite(&self, q: &VectorN, state: &mut FkState) {
         state.fit(self);
         for (b, body) in self.bodies.iter().enumerate() {
-            let parent = body.parent.and_then(|p| state.body_poses.get(p)).copied();
+            let parent = body.parent.and_then(|p| {
+                let pose = state.body_poses.get(p)?;
+                Some((pose, state.body_rotations.get(p)?))
+            });
             let (mut pos, mut quat) = match parent {
-                Some(pose) => (
-                    pose.translation.vector + pose.rotation * body.pos,
+                Some((pose, rotation)) => (
+                    pose.translation.vector + rotation * body.pos,
                     pose.rotation * body.quat,
                 ),
                 None => (body.pos, body.quat),
@@ -149,7 +163,12 @@ impl RobotModel {
             for j in start..end {
                 let joint = &self.joints[j];
                 let axis = quat * joint.axis;
-                let anchor = pos + quat * joint.anchor;
+                let at_origin = joint.anchor == Vector3::zeros();
+                let anchor = if at_origin {
+                    pos
+                } else {
+                    pos + quat * joint.anchor
+                };
                 let delta = q[joint.dof] - joint.qpos0;
                 match joint.kind {
                     JointKind::Slide => pos += axis * delta,
@@ -160,18 +179,31 @@ impl RobotModel {
                             delta,
                         );
                         quat *= local;
-                        pos = anchor - quat * joint.anchor;
+                        // A hinge through the body origin leaves the origin in place.
+                        if !at_origin {
+                            pos = anchor - quat * joint.anchor;
+                        }
                     }
                 }
                 state.joint_anchors[j] = Point3::from(anchor);
                 state.joint_axes[j] = axis;
             }
             quat.renormalize();
+            state.body_rotations[b] = *quat.to_rotation_matrix().matrix();
             state.body_poses[b] = Isometry3::from_parts(Translation3::from(pos), quat);
         }
         for (c, capsule) in self.capsules.iter().enumerate() {
-            let pose = &state.body_poses[capsule.body];
-            state.capsule_segments[c] = [pose * capsule.p0, pose * capsule.p1];
+            let (Some(pose), Some(rotation)) = (
+                state.body_poses.get(capsule.body),
+                state.body_rotations.get(capsule.body),
+            ) else {
+                continue;
+            };
+            let t = &pose.translation.vector;
+            state.capsule_segments[c] = [
+                Point3::from(rotation * capsule.p0.coords + t),
+                Point3::from(rotation * capsule.p1.coords + t),
+            ];
         }
     }
 
