@@ -16,6 +16,11 @@
 //! `scenario_b_wide` (the same run with pairs activated up to 2 m: about 150 rows, the size of
 //! the paper's scenario B QP).
 //!
+//! Times are the benchmark thread's CPU time (`CLOCK_THREAD_CPUTIME_ID`), not wall-clock
+//! time: on a shared machine the wall clock also counts the time other processes hold the
+//! core, while the thread's CPU time is what one core spends on the step. Set
+//! `RDCBF_BENCH_WALL_CLOCK=1` to measure wall-clock time instead.
+//!
 //! Run with `cargo bench -p rdcbf --bench filter`.
 
 #[path = "../tests/filter_support/mod.rs"]
@@ -24,7 +29,8 @@ mod filter_support;
 use std::hint::black_box;
 use std::time::Duration;
 
-use criterion::{criterion_group, criterion_main, Criterion};
+use criterion::measurement::{Measurement, ValueFormatter, WallTime};
+use criterion::{criterion_main, Criterion};
 use filter_support::{filter, record, record_wide, scenario_a, scenario_b, Recording};
 use rdcbf::filter::Filter;
 use rdcbf::geometry::closest_points_segment_segment;
@@ -69,7 +75,65 @@ fn distances(f: &Filter, fk: &FkState, obstacles: &[Obstacle]) -> (usize, Real) 
     (n, sum)
 }
 
-fn bench_scenario(c: &mut Criterion, rec: &Recording) {
+/// The calling thread's CPU time, through the C library (Linux, 64-bit).
+mod thread_clock {
+    use std::time::Duration;
+
+    #[repr(C)]
+    struct Timespec {
+        tv_sec: i64,
+        tv_nsec: i64,
+    }
+
+    /// `CLOCK_THREAD_CPUTIME_ID` of `<time.h>` on Linux.
+    const CLOCK_THREAD_CPUTIME_ID: i32 = 3;
+
+    extern "C" {
+        fn clock_gettime(clock: i32, tp: *mut Timespec) -> i32;
+    }
+
+    /// CPU time consumed by the calling thread.
+    pub fn now() -> Duration {
+        let mut t = Timespec {
+            tv_sec: 0,
+            tv_nsec: 0,
+        };
+        // SAFETY: `t` is a valid, writable `struct timespec` (two 64-bit fields on 64-bit
+        // Linux) and the clock id is a constant the C library knows.
+        let rc = unsafe { clock_gettime(CLOCK_THREAD_CPUTIME_ID, &mut t) };
+        assert_eq!(rc, 0, "clock_gettime(CLOCK_THREAD_CPUTIME_ID) failed");
+        Duration::new(t.tv_sec as u64, t.tv_nsec as u32)
+    }
+}
+
+/// A criterion measurement of the benchmark thread's CPU time (formatted like wall time).
+struct ThreadCpuTime;
+
+impl Measurement for ThreadCpuTime {
+    type Intermediate = Duration;
+    type Value = Duration;
+
+    fn start(&self) -> Duration {
+        thread_clock::now()
+    }
+    fn end(&self, start: Duration) -> Duration {
+        thread_clock::now().saturating_sub(start)
+    }
+    fn add(&self, v1: &Duration, v2: &Duration) -> Duration {
+        *v1 + *v2
+    }
+    fn zero(&self) -> Duration {
+        Duration::ZERO
+    }
+    fn to_f64(&self, value: &Duration) -> f64 {
+        value.as_nanos() as f64
+    }
+    fn formatter(&self) -> &dyn ValueFormatter {
+        WallTime.formatter()
+    }
+}
+
+fn bench_scenario<M: Measurement>(c: &mut Criterion<M>, rec: &Recording) {
     eprintln!("{}", filter_support::describe(rec));
     let steps = &rec.steps;
     let mut group = c.benchmark_group(rec.scenario.name);
@@ -156,19 +220,28 @@ fn bench_scenario(c: &mut Criterion, rec: &Recording) {
     group.finish();
 }
 
-fn bench(c: &mut Criterion) {
+fn bench<M: Measurement>(c: &mut Criterion<M>) {
     bench_scenario(c, &record(scenario_a(), STEPS));
     bench_scenario(c, &record(scenario_b(), STEPS));
     // Pairs activated up to 2 m away: the paper's "more than 150 constraints".
     bench_scenario(c, &record_wide(STEPS));
 }
 
-criterion_group! {
-    name = benches;
-    config = Criterion::default()
-        .warm_up_time(Duration::from_secs(1))
+fn configured<M: Measurement>(c: Criterion<M>) -> Criterion<M> {
+    c.warm_up_time(Duration::from_secs(1))
         .measurement_time(Duration::from_secs(3))
-        .sample_size(50);
-    targets = bench
+        .sample_size(50)
+        .configure_from_args()
 }
+
+fn benches() {
+    if std::env::var_os("RDCBF_BENCH_WALL_CLOCK").is_some() {
+        bench(&mut configured(Criterion::default()));
+    } else {
+        bench(&mut configured(
+            Criterion::default().with_measurement(ThreadCpuTime),
+        ));
+    }
+}
+
 criterion_main!(benches);
