@@ -88,7 +88,7 @@ mod thread_clock {
     /// `CLOCK_THREAD_CPUTIME_ID` of `<time.h>` on Linux.
     const CLOCK_THREAD_CPUTIME_ID: i32 = 3;
 
-    extern "C" {
+    unsafe extern "C" {
         fn clock_gettime(clock: i32, tp: *mut Timespec) -> i32;
     }
 
