@@ -9,7 +9,7 @@ description: >-
   Grasp the object at goal A (-1, 0), then reach goal B (0, 6) through 22 static and moving
   obstacles, under a sine disturbance and 60 % velocity measurements.
 control_dt: 0.02
-max_episode_steps: 1500
+max_episode_steps: 2000  # 40 s: the shielded GoalPlanner needs about 24 s (the paper reports 18.5 s)
 start: [0.0, 0.0]
 goals:
   - {base: [-1.0, 0.0], ee: [-1.62, 0.0, 0.66], grasp: true, tolerance: 0.1, ee_tolerance: 0.04}
