@@ -5,9 +5,6 @@
 
 mod filter_support;
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-
 use filter_support::{record, record_wide, scenario_a, scenario_b, start, Recording, DT};
 use rdcbf::filter::{Filter, Limits};
 use rdcbf::geometry::{
@@ -23,32 +20,7 @@ use rdcbf::qp::QpOutcome;
 // ---------------------------------------------------------------------------------------------
 // A counting allocator (per thread, so the harness's other threads do not count).
 
-struct Counting;
-
-thread_local! {
-    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.with(|c| c.set(c.get() + 1));
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.with(|c| c.set(c.get() + 1));
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
-
-fn allocations() -> usize {
-    ALLOCATIONS.with(|c| c.get())
-}
+crate::counting_allocator!();
 
 // ---------------------------------------------------------------------------------------------
 // Helpers.

@@ -25,28 +25,8 @@ pub const AMPLITUDE: [Real; NDOF] = [0.15, 0.20, 0.5, 0.5, 0.15, 0.35, 0.25, 0.4
 /// Frequencies (Hz) of the disturbance.
 pub const FREQUENCY: [Real; NDOF] = [0.5, 0.4, 0.6, 0.5, 0.7, 0.6, 0.8, 0.9];
 
-/// xorshift64* (Vigna), enough for reproducible test data.
-#[derive(Debug, Clone)]
-pub struct Rng(u64);
-
-impl Rng {
-    pub fn new(seed: u64) -> Self {
-        Self(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1)
-    }
-    pub fn next_u64(&mut self) -> u64 {
-        self.0 ^= self.0 >> 12;
-        self.0 ^= self.0 << 25;
-        self.0 ^= self.0 >> 27;
-        self.0.wrapping_mul(0x2545_F491_4F6C_DD1D)
-    }
-    /// Uniform in `[0, 1)`.
-    pub fn unit(&mut self) -> Real {
-        (self.next_u64() >> 11) as Real / (1u64 << 53) as Real
-    }
-    pub fn uniform(&mut self, a: Real, b: Real) -> Real {
-        a + (b - a) * self.unit()
-    }
-}
+#[path = "../common/mod.rs"]
+mod common;
 
 /// The velocity bounds of the closed-loop tests, the UR5e's joint ranges (elbow +-pi, the rest
 /// +-2 pi) and a workspace box for the base.

@@ -8,55 +8,9 @@ use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, S
 use rdcbf::math::{Real, VectorN, NDOF};
 use rdcbf::qp::Constraints;
 
-/// xorshift64* (Vigna), enough for reproducible test data.
-#[derive(Debug, Clone)]
-pub struct Rng(u64);
-
-impl Rng {
-    pub fn new(seed: u64) -> Self {
-        Self(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1)
-    }
-    pub fn next_u64(&mut self) -> u64 {
-        self.0 ^= self.0 >> 12;
-        self.0 ^= self.0 << 25;
-        self.0 ^= self.0 >> 27;
-        self.0.wrapping_mul(0x2545_F491_4F6C_DD1D)
-    }
-    /// Uniform in `[0, 1)`.
-    pub fn unit(&mut self) -> Real {
-        (self.next_u64() >> 11) as Real / (1u64 << 53) as Real
-    }
-    pub fn uniform(&mut self, a: Real, b: Real) -> Real {
-        a + (b - a) * self.unit()
-    }
-    /// Uniform in `0..n` (`n > 0`).
-    pub fn index(&mut self, n: usize) -> usize {
-        (self.next_u64() % n as u64) as usize
-    }
-    pub fn chance(&mut self, p: Real) -> bool {
-        self.unit() < p
-    }
-    pub fn normal(&mut self) -> Real {
-        let u1 = self.unit().max(1e-300);
-        let u2 = self.unit();
-        (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
-    }
-    pub fn gaussian(&mut self) -> VectorN {
-        VectorN::from_fn(|_, _| self.normal())
-    }
-    pub fn direction(&mut self) -> VectorN {
-        loop {
-            let v = self.gaussian();
-            let n = v.norm();
-            if n > 1e-3 {
-                return v / n;
-            }
-        }
-    }
-    pub fn in_box(&mut self, lo: &VectorN, hi: &VectorN) -> VectorN {
-        VectorN::from_fn(|i, _| self.uniform(lo[i], hi[i]))
-    }
-}
+#[path = "../common/mod.rs"]
+mod common;
+pub use common::Rng;
 
 /// How a random QP was built.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
