@@ -2,16 +2,39 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
 import gymnasium
 import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["GoalPlanner"]
+__all__ = ["GoalPlanner", "Planner"]
 
 FloatArray = NDArray[np.float64]
+
+
+@runtime_checkable
+class Planner(Protocol):
+    """What every planner of safe_env offers (GoalPlanner and the baselines in
+    :mod:`safe_env.baselines`): it drives one environment, reading its state.
+
+    ``reset()`` is called after every ``env.reset`` (it drops warm starts and memory);
+    ``velocity()`` is the velocity command (8,) float64 for the current state; ``predict`` is
+    the SB3 policy interface on top of it (normalised float32 action, no recurrent state).
+    """
+
+    def reset(self) -> None: ...
+
+    def velocity(self) -> FloatArray: ...
+
+    def predict(
+        self,
+        observation: Any = None,
+        state: Any = None,
+        episode_start: Any = None,
+        deterministic: bool = True,
+    ) -> tuple[NDArray[np.float32], None]: ...
 
 
 class GoalPlanner:
@@ -85,6 +108,9 @@ class GoalPlanner:
         self.q_nominal = robot.q_home.copy()
         self._arm_vadr = robot.qvel_adr[2:].copy()
         self._jac = np.zeros((3, self.env.model.nv))
+
+    def reset(self) -> None:
+        """Nothing to forget: the planner is memoryless."""
 
     def velocity(self) -> FloatArray:
         """The nominal velocity command (8,) for the environment's current state."""

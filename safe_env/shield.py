@@ -152,23 +152,39 @@ class ShieldWrapper(gymnasium.Wrapper, EzPickle):
 
     def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
         obs, info = self.env.reset(**kwargs)
+        self.sync_filter()
+        return obs, info
+
+    def sync_filter(self) -> None:
+        """Starts the filter afresh on the env's current episode: clears its memory (observer,
+        warm starts) and hands it the obstacles' shapes. ``reset`` calls it; so does a caller
+        that resets the inner env itself and uses :meth:`filter_action` alone."""
         self.filter.reset()
         # Shapes are set once per episode; every step only moves them (update_obstacles).
         base = self.env.unwrapped
         self.filter.set_obstacles(
             obstacles_from_states(base.measured_obstacles(), self.exact_cuboids)
         )
-        return obs, info
 
-    def filter_action(self, action: Any) -> tuple[np.ndarray, np.ndarray, _rdcbf.Report]:
-        """``(u_nom, u_safe, report)`` for ``action`` in the current state (no env step)."""
+    def filter_action(
+        self, action: Any, dt: float | None = None
+    ) -> tuple[np.ndarray, np.ndarray, _rdcbf.Report]:
+        """``(u_nom, u_safe, report)`` for ``action`` in the current state (no env step).
+
+        ``dt`` is the time since the filter's previous call (the observer's sampling period);
+        the control period by default. A caller that filters only every few steps (the paper
+        reproduction's latency-faithful mode) passes the true interval.
+        """
         base = self.env.unwrapped
         a = base._validate_action(action)
         u_nom = base.action_to_velocity(a)
         q, qdot = base.robot_state()
+        step_dt = base.control_dt if dt is None else float(dt)
+        if not (math.isfinite(step_dt) and step_dt > 0.0):
+            raise InvalidInputError(f"dt must be a positive number of seconds, got {dt!r}")
         start = time.perf_counter()
         self.filter.update_obstacles(*base.measured_obstacle_arrays())
-        u_safe, report = self.filter.step(q, qdot, u_nom, base.control_dt)
+        u_safe, report = self.filter.step(q, qdot, u_nom, step_dt)
         self.stats.record(report, time.perf_counter() - start)
         return u_nom, u_safe, report
 
