@@ -159,3 +159,23 @@ def test_errors_are_clear():
             env.step(np.zeros(7, np.float32))
     finally:
         env.close()
+
+
+def test_filter_action_alone_matches_step_and_checks_dt():
+    """A caller that resets the inner env, syncs the filter and calls filter_action gets the
+    command the wrapper's own step applies; dt must be a positive number."""
+    stepped = gymnasium.make(A_ID, shield="rdcbf")
+    alone = gymnasium.make(A_ID, shield="rdcbf")
+    stepped.reset(seed=3)
+    shield = _shield_of(alone)
+    shield.env.reset(seed=3)
+    shield.sync_filter()
+    action = np.full(8, 0.5, dtype=np.float32)
+    _, _, _, _, info = stepped.step(action)
+    _, u_safe, _ = shield.filter_action(action, dt=0.02)
+    np.testing.assert_array_equal(u_safe, info["u_safe"])
+    for bad in (0.0, -0.02, float("nan")):
+        with pytest.raises(InvalidInputError, match="dt must be"):
+            shield.filter_action(action, dt=bad)
+    stepped.close()
+    alone.close()

@@ -1,0 +1,129 @@
+"""The paper-reproduction script: bisection, latency-faithful timing, and a tiny full run."""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+
+import numpy as np
+import pytest
+
+from training import reproduce_paper as rp
+
+ENV_A = rp.ENV_A
+
+
+def test_bisection_finds_a_threshold_within_tolerance() -> None:
+    speed, saturated, probes = rp.max_safe_speed(lambda v: v <= 0.37, high=1.5, tolerance=0.01)
+    assert not saturated
+    assert 0.36 <= speed <= 0.37
+    assert probes[0] == (1.5, False) and probes[1] == (0.0, True)
+    # Every probe agrees with the predicate, and the answer is a probed safe speed.
+    assert all(ok == (v <= 0.37) for v, ok in probes)
+    assert (speed, True) in probes
+
+
+def test_bisection_saturates_and_bottoms_out() -> None:
+    assert rp.max_safe_speed(lambda v: True, 1.0, 0.1)[:2] == (1.0, True)
+    speed, saturated, probes = rp.max_safe_speed(lambda v: False, 1.0, 0.1)
+    assert (speed, saturated, len(probes)) == (0.0, False, 2)
+
+
+@pytest.mark.parametrize(
+    ("name", "kwargs"), [("high", {"high": 0.0}), ("tolerance", {"tolerance": -1.0})]
+)
+def test_bisection_rejects_bad_bounds(name: str, kwargs: dict[str, float]) -> None:
+    args = {"high": 1.0, "tolerance": 0.1, **kwargs}
+    with pytest.raises(ValueError, match=name):
+        rp.max_safe_speed(lambda v: True, **args)
+
+
+class _SlowConstant(rp.Controller):
+    """Takes at least `seconds` per plan and always commands the same base velocity."""
+
+    def __init__(self, seconds: float) -> None:
+        self.seconds = seconds
+        self.calls: list[float] = []
+
+    def reset(self) -> None:
+        self.calls.clear()
+
+    def command(self, dt: float) -> tuple[np.ndarray, float]:
+        self.calls.append(dt)
+        time.sleep(self.seconds)
+        u = np.zeros(8)
+        u[1] = 0.5
+        return u, math.nan
+
+
+def test_latency_mode_applies_commands_late_and_plans_less_often(monkeypatch) -> None:
+    slow = _SlowConstant(0.045)  # more than two control periods of 0.02 s
+    monkeypatch.setattr(rp, "make_controller", lambda method, env: slow)
+    late = rp.run_episode("rdcbf", ENV_A, 0, latency=True, max_steps=30, trace=True)
+    # A plan takes >= 3 periods (ceil(0.045 / 0.02)), so at most every third step plans, and
+    # the observer is told the true interval since the previous plan.
+    assert late.plans <= 10
+    assert all(dt >= 3 * 0.02 - 1e-12 for dt in slow.calls[1:])
+    assert late.compute_ms_mean >= 45.0
+    # The first command arrives after >= 2 periods (round(0.045 / 0.02)): the base is at rest
+    # for the first two steps, then moves in +y.
+    y = np.asarray(late.trace["base"])[:, 1]
+    assert abs(y[2] - y[0]) < 1e-3
+    assert y[-1] - y[0] > 0.1
+
+    sync = rp.run_episode("rdcbf", ENV_A, 0, latency=False, max_steps=30, trace=True)
+    assert sync.plans == 30
+    y_sync = np.asarray(sync.trace["base"])[:, 1]
+    assert y_sync[2] - y_sync[0] > 1e-3
+
+
+def test_episode_of_a_shielded_method_reports_its_outcome() -> None:
+    run = rp.run_episode("rdcbf", ENV_A, 0, latency=True, obstacle_speed=0.2, trace=True)
+    assert run.success and not run.collided
+    assert run.time_to_goal == pytest.approx(run.steps * 0.02)
+    assert run.path_length >= 2.0 - 0.15  # at least the straight line, less the tolerance
+    # inf while no obstacle is within the activation distance, never NaN (NaN = no shield).
+    h = np.asarray(run.trace["h_min"])
+    assert not np.isnan(h).any() and np.isfinite(h).any() and run.frequency > 0
+
+
+def test_unknown_method_is_named() -> None:
+    with pytest.raises(ValueError, match="'bogus'"):
+        rp.make_controller("bogus", None)
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--runs", "0"], "--runs"),
+        (["--tolerance", "0"], "--tolerance"),
+        (["--mpc-runs", "0"], "--mpc-runs"),
+    ],
+)
+def test_bad_arguments_are_named(argv: list[str], message: str, tmp_path) -> None:
+    with pytest.raises(SystemExit, match=message):
+        rp.main([*argv, "--out", str(tmp_path)])
+
+
+def test_tiny_reproduction_writes_both_tables(tmp_path) -> None:
+    out = tmp_path / "paper"
+    result = rp.main(
+        [
+            "--table", "both", "--latency", "both", "--seeds", "0", "--runs", "1",
+            "--max-steps", "25", "--max-speed", "0.4", "--tolerance", "0.25",
+            "--methods-i", "apf", "mpc2", "rdcbf", "--methods-ii", "apf", "mpc2", "rdcbf",
+            "--out", str(out),
+        ]
+    )  # fmt: skip
+    for name in ("tables.md", "table_i.csv", "table_ii.csv", "results.json"):
+        assert (out / name).stat().st_size > 0, name
+    for name in ("base_paths_a.png", "h_min_a_sync.png", "base_paths_b_sync.png", "h_min_b.png"):
+        assert (out / name).stat().st_size > 1000, name
+    assert len(result["table_i"]) == 6 and len(result["table_ii"]) == 6
+    text = (out / "tables.md").read_text()
+    for label in ("APF", "MPC(N=2)", "RDCBF", "335.57 Hz", "96 %"):
+        assert label in text
+    stored = json.loads((out / "results.json").read_text())
+    assert {r["method"] for r in stored["table_ii"]} == {"APF", "MPC(N=2)", "RDCBF"}
+    assert all(r["frequency_hz"] > 0 for r in stored["table_i"])
