@@ -6,6 +6,7 @@
 //! fallback. The Python binding lives in the `rdcbf-py` crate beside this one.
 #![deny(missing_docs)]
 
+pub mod apf;
 pub mod barrier;
 pub mod error;
 pub mod filter;
