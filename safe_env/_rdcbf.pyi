@@ -7,6 +7,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
+    "Apf",
     "DisturbanceObserver",
     "Filter",
     "FilterBatch",
@@ -227,3 +228,31 @@ class DisturbanceObserver:
     @property
     def alpha(self) -> float: ...
     def reset(self) -> None: ...
+
+@final
+class Apf:
+    def __new__(
+        cls,
+        model: RobotModel,
+        velocity_lo: ArrayLike,
+        velocity_hi: ArrayLike,
+        *,
+        influence: float | None = None,
+        gain: float | None = None,
+        min_distance: float | None = None,
+        cell_size: float | None = None,
+    ) -> Apf: ...
+    def set_obstacles(self, obstacles: Iterable[Obstacle]) -> None: ...
+    def update_obstacles(self, positions: ArrayLike, velocities: ArrayLike) -> None: ...
+    def command(self, q: ArrayLike, u_attractive: ArrayLike) -> tuple[_F, dict[str, Any]]: ...
+    @property
+    def n_obstacles(self) -> int: ...
+    @property
+    def n_spheres(self) -> int: ...
+    def spheres(self) -> tuple[_F, _F]: ...
+    @property
+    def sphere_obstacles(self) -> list[int]: ...
+    @property
+    def params(self) -> dict[str, float]: ...
+    @staticmethod
+    def default_params() -> dict[str, float]: ...

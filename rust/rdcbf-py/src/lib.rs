@@ -5,6 +5,7 @@
 
 use pyo3::prelude::*;
 
+mod apf;
 mod convert;
 mod errors;
 mod filter;
@@ -22,5 +23,6 @@ fn _rdcbf(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<params::PyFilterParams>()?;
     m.add_class::<obstacles::PyObstacle>()?;
     filter::register(m)?;
+    m.add_class::<apf::PyApf>()?;
     Ok(())
 }
