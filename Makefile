@@ -15,13 +15,14 @@ RUST_SRC := Cargo.toml $(shell find rust -name '*.rs' -o -name 'Cargo.toml')
 # maturin's pinned version lives in pyproject.toml (the dev extra); read it from there.
 MATURIN_REQ = $(shell $(PY) -c "import tomllib; d = tomllib.load(open('pyproject.toml', 'rb')); print(next(r for r in d['project']['optional-dependencies']['dev'] if r.startswith('maturin')))")
 
-.PHONY: help setup demo test test-rust test-python lint fmt bench gl clean
+.PHONY: help setup demo test test-rust test-python lint fmt bench paper gl clean
 
 help:
 	@echo "make demo   - set up everything, then run the main job"
 	@echo "make test   - set up everything, then run every test (cargo + pytest)"
 	@echo "make lint   - cargo fmt --check, clippy, ruff"
 	@echo "make bench  - criterion benchmarks of the Rust core"
+	@echo "make paper  - rebuild the paper's Tables I and II (reports/paper/, about an hour)"
 
 $(PY):
 	python3 -m venv $(VENV)
@@ -73,6 +74,11 @@ fmt: setup
 
 bench:
 	cargo bench -p rdcbf
+
+# The README's reproduced tables; PAPER_ARGS adds or overrides options.
+PAPER_ARGS ?=
+paper: setup
+	$(PY) -m training.reproduce_paper --table both --latency both --out reports/paper $(PAPER_ARGS)
 
 clean:
 	rm -rf $(VENV) target
