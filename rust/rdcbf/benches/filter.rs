@@ -51,9 +51,11 @@ fn distances(f: &Filter, fk: &FkState, obstacles: &[Obstacle]) -> (usize, Real) 
     let segments = fk.capsule_segments();
     let (mut n, mut sum) = (0, 0.0);
     for obs in obstacles {
+        // The filter's cull and distances: one sphere around the obstacle at its measured and
+        // its predicted position, the barrier at the nearer of the two.
         let offset = obs.velocity * horizon;
         let (centre, radius) = obs.bounding_sphere();
-        let centre = centre + offset;
+        let (centre, radius) = (centre + offset * 0.5, radius + 0.5 * offset.norm());
         let dh_dp_scale = p.margin + obs.safe_distance;
         for (i, cap) in capsules.iter().enumerate() {
             let [a0, a1] = segments[i];
@@ -63,7 +65,11 @@ fn distances(f: &Filter, fk: &FkState, obstacles: &[Obstacle]) -> (usize, Real) 
                 continue;
             }
             n += 1;
-            sum += obs.closest_to_segment(&a0, &a1, &offset).d2;
+            let now = obs
+                .closest_to_segment(&a0, &a1, &nalgebra::Vector3::zeros())
+                .d2;
+            let ahead = obs.closest_to_segment(&a0, &a1, &offset).d2;
+            sum += now.min(ahead);
         }
     }
     if p.self_collision {
