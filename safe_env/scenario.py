@@ -29,7 +29,10 @@ every error is a ``ValueError`` naming the field path, e.g. ``scenario.obstacles
         group: str                            # optional: composite obstacles share a group
         rgba: [r, g, b, a]                    # optional colour
         motion:                               # optional: no motion = static
-          velocity: [vx, vy, vz]              #   constant velocity (m/s), or
+          velocity: [vx, vy, vz]              #   constant velocity (m/s),
+          anchor_time: t_a                    #   optional: `position` is where it is at t_a (s,
+                                              #   default 0), so an obstacle_speed sweep keeps
+                                              #   the place and time it crosses the path; or
           waypoints: [[x, y, z], ...]         #   piecewise-linear path from `position` through
           speed: s                            #   the waypoints at speed s (m/s);
           mode: loop | pingpong               #   loop: back to `position` and again (default);
@@ -116,6 +119,11 @@ class Motion:
     Attributes:
         kind: ``static``, ``velocity``, ``waypoints`` or ``oscillate``.
         velocity: Constant velocity (``velocity``), shape (3,).
+        anchor_time: Time (s) at which a constant-velocity obstacle is at its ``position``:
+            ``p(t) = position + (t - anchor_time) * obstacle_speed * velocity``. With 0 (the
+            default) ``position`` is the start; with the time the obstacle crosses the robot's
+            path, changing ``obstacle_speed`` changes how fast it comes, not where or when it
+            meets the robot.
         waypoints: Path points after the start position (``waypoints``), shape (n, 3).
         speed: Path speed (``waypoints``).
         mode: ``loop`` or ``pingpong`` (``waypoints``).
@@ -126,6 +134,7 @@ class Motion:
 
     kind: str
     velocity: FloatArray
+    anchor_time: float
     waypoints: FloatArray
     speed: float
     mode: str
@@ -327,6 +336,7 @@ def _parse_motion(data: Any, path: str) -> Motion:
     static = Motion(
         kind="static",
         velocity=np.zeros(3),
+        anchor_time=0.0,
         waypoints=np.zeros((0, 3)),
         speed=0.0,
         mode="loop",
@@ -340,7 +350,7 @@ def _parse_motion(data: Any, path: str) -> Motion:
         raise ValueError(f"{path} must be a mapping, got {data!r}")
     kinds = [k for k in data if k in MOTION_TYPES]
     if len(kinds) != 1:
-        unknown = [k for k in data if k not in (*MOTION_TYPES, "speed", "mode")]
+        unknown = [k for k in data if k not in (*MOTION_TYPES, "speed", "mode", "anchor_time")]
         if unknown:
             raise ValueError(
                 f"{path}: unknown motion type {unknown[0]!r}; expected one of "
@@ -349,9 +359,12 @@ def _parse_motion(data: Any, path: str) -> Motion:
         raise ValueError(f"{path} needs exactly one of {', '.join(MOTION_TYPES)}, got {data!r}")
     kind = kinds[0]
     if kind == "velocity":
-        _check_keys(data, path, ["velocity"])
+        _check_keys(data, path, ["velocity"], ["anchor_time"])
         return _replace_motion(
-            static, kind=kind, velocity=_vector(data["velocity"], f"{path}.velocity", 3)
+            static,
+            kind=kind,
+            velocity=_vector(data["velocity"], f"{path}.velocity", 3),
+            anchor_time=_number(data.get("anchor_time", 0.0), f"{path}.anchor_time"),
         )
     if kind == "waypoints":
         _check_keys(data, path, ["waypoints", "speed"], ["mode"])

@@ -14,26 +14,36 @@ from training import reproduce_paper as rp
 ENV_A = rp.ENV_A
 
 
-def test_bisection_finds_a_threshold_within_tolerance() -> None:
-    speed, saturated, probes = rp.max_safe_speed(lambda v: v <= 0.37, high=1.5, tolerance=0.01)
+def test_scan_and_bisection_find_a_threshold_within_tolerance() -> None:
+    speed, saturated, probes = rp.max_safe_speed(
+        lambda v: v <= 0.37, high=1.5, tolerance=0.01, step=0.2
+    )
     assert not saturated
     assert 0.36 <= speed <= 0.37
-    assert probes[0] == (1.5, False) and probes[1] == (0.0, True)
-    # Every probe agrees with the predicate, and the answer is a probed safe speed.
+    assert probes[:2] == [(0.2, True), (0.4, False)]  # the scan, then the bisection
     assert all(ok == (v <= 0.37) for v, ok in probes)
     assert (speed, True) in probes
 
 
-def test_bisection_saturates_and_bottoms_out() -> None:
-    assert rp.max_safe_speed(lambda v: True, 1.0, 0.1)[:2] == (1.0, True)
-    speed, saturated, probes = rp.max_safe_speed(lambda v: False, 1.0, 0.1)
-    assert (speed, saturated, len(probes)) == (0.0, False, 2)
+def test_scan_sees_what_a_bisection_would_miss() -> None:
+    # Unsafe only in (0.3, 0.5): bisection from [0, 1.5] would probe 0.75 (safe) and go up.
+    speed, saturated, _ = rp.max_safe_speed(lambda v: not 0.3 < v < 0.5, 1.5, 0.01, 0.2)
+    assert not saturated and 0.29 <= speed <= 0.3
+
+
+def test_scan_saturates_and_bottoms_out() -> None:
+    speed, saturated, probes = rp.max_safe_speed(lambda v: True, 1.0, 0.1, 0.3)
+    assert (speed, saturated) == (1.0, True)
+    assert [v for v, _ in probes] == pytest.approx([0.3, 0.6, 0.9, 1.0])
+    speed, saturated, probes = rp.max_safe_speed(lambda v: False, 1.0, 0.1, 0.3)
+    assert (speed, saturated, [v for v, _ in probes]) == (0.0, False, [0.3, 0.0])
 
 
 @pytest.mark.parametrize(
-    ("name", "kwargs"), [("high", {"high": 0.0}), ("tolerance", {"tolerance": -1.0})]
+    ("name", "kwargs"),
+    [("high", {"high": 0.0}), ("tolerance", {"tolerance": -1.0}), ("step", {"step": math.nan})],
 )
-def test_bisection_rejects_bad_bounds(name: str, kwargs: dict[str, float]) -> None:
+def test_scan_rejects_bad_bounds(name: str, kwargs: dict[str, float]) -> None:
     args = {"high": 1.0, "tolerance": 0.1, **kwargs}
     with pytest.raises(ValueError, match=name):
         rp.max_safe_speed(lambda v: True, **args)
@@ -99,6 +109,7 @@ def test_unknown_method_is_named() -> None:
         (["--runs", "0"], "--runs"),
         (["--tolerance", "0"], "--tolerance"),
         (["--mpc-runs", "0"], "--mpc-runs"),
+        (["--grid", "-1"], "--grid"),
     ],
 )
 def test_bad_arguments_are_named(argv: list[str], message: str, tmp_path) -> None:
@@ -111,7 +122,7 @@ def test_tiny_reproduction_writes_both_tables(tmp_path) -> None:
     result = rp.main(
         [
             "--table", "both", "--latency", "both", "--seeds", "0", "--runs", "1",
-            "--max-steps", "25", "--max-speed", "0.4", "--tolerance", "0.25",
+            "--max-steps", "25", "--max-speed", "0.4", "--tolerance", "0.25", "--grid", "0.2",
             "--methods-i", "apf", "mpc2", "rdcbf", "--methods-ii", "apf", "mpc2", "rdcbf",
             "--out", str(out),
         ]

@@ -241,3 +241,41 @@ def test_speed_scale_and_offsets():
     zero = ObstacleTrajectories(obstacles, 0.0, offsets)
     _, v = zero.evaluate(10.0)
     np.testing.assert_allclose(v, 0.0)
+
+
+@pytest.mark.parametrize("scale", [0.0, 0.4, 1.3])
+def test_anchored_obstacle_is_at_its_position_at_the_anchor_time(scale):
+    """A speed sweep keeps where and when an anchored obstacle crosses: p(t_a) = position."""
+    motions = [{"velocity": [0.6, -0.8, 0.0], "anchor_time": 1.5}, {"velocity": [0.6, -0.8, 0.0]}]
+    offsets = np.array([[0.01, 0.02, 0.0], [0.0, 0.0, 0.0]])
+    traj = ObstacleTrajectories(_obstacles(motions), scale, offsets)
+    at_anchor, vel = traj.evaluate(1.5)
+    np.testing.assert_allclose(at_anchor[0], [1.01, 2.02, 0.5], atol=1e-12)
+    np.testing.assert_allclose(vel[0], scale * np.array([0.6, -0.8, 0.0]), atol=1e-12)
+    start, _ = traj.evaluate(0.0)
+    np.testing.assert_allclose(start[0], [1.01, 2.02, 0.5] - 1.5 * vel[0], atol=1e-12)
+    np.testing.assert_allclose(start[1], [1.0, 2.0, 0.5], atol=1e-12)  # default: t_a = 0
+
+
+def test_scenario_a_crossings_do_not_depend_on_the_speed():
+    """Each scenario-A obstacle is on the straight start-goal line (x = 0) at its anchor time,
+    whatever obstacle_speed is: the Table I sweep changes how fast they come, not where."""
+    scenario = load_scenario("scenario_a")
+    for speed in (0.2, 0.4, 1.0):
+        traj = ObstacleTrajectories(scenario.obstacles, speed, np.zeros((4, 3)))
+        for k, o in enumerate(scenario.obstacles):
+            assert o.motion.anchor_time > 0.0
+            pos, _ = traj.evaluate(o.motion.anchor_time)
+            assert abs(pos[k, 0]) < 0.05, o.name
+            assert 0.5 < pos[k, 1] < 2.5, o.name
+
+
+def test_anchor_time_is_validated(raw_a):
+    bad = copy.deepcopy(raw_a)
+    bad["obstacles"][0]["motion"]["anchor_time"] = "soon"
+    with pytest.raises(ValueError, match=r"scenario\.obstacles\[0\]\.motion\.anchor_time"):
+        parse_scenario(bad)
+    bad["obstacles"][0]["motion"] = {"oscillate": {"amplitude": [0.1, 0, 0], "period": 1.0}}
+    bad["obstacles"][0]["motion"]["anchor_time"] = 1.0
+    with pytest.raises(ValueError, match="anchor_time"):
+        parse_scenario(bad)

@@ -2,8 +2,8 @@
 
 * **Table I** (scenario A, ``safe_env/MobileManipulatorApproach-v0``): for APF, MPC (N = 2, 3,
   4), CBF and RDCBF, the largest obstacle speed each handles with no collision on a fixed seed
-  set (bisection over ``obstacle_speed``), and at 0.4 m/s the planning frequency, the time to
-  the goal and the base path length.
+  set (a scan over ``obstacle_speed`` refined by bisection), and at 0.4 m/s the planning
+  frequency, the time to the goal and the base path length.
 * **Table II** (scenario B, ``safe_env/MobileManipulatorClutter-v0``: sine disturbance, obstacle
   velocities measured at 60 %): the planning frequency and the success rate (every goal reached,
   no collision) of APF, MPC (N = 2), DCBF, R1CBF, R2CBF and RDCBF over ``--runs`` runs.
@@ -15,9 +15,11 @@ Rust shield. Collisions are MuJoCo's (``info["cost"]``), never a planner's own m
 **Latency-faithful mode** (``--latency on``, the default for the tables): a command is applied
 only once the planner's measured compute time has passed in simulation time, and a busy
 planner cannot start its next plan, so a slow planner acts late and on a stale state, as it
-would on a robot. With compute time ``c`` and control period ``dt`` the command computed from
-the state at step ``k`` is applied from step ``k + round(c / dt)`` and the next plan starts at
-step ``k + max(1, ceil(c / dt))``; until a first command arrives the robot is commanded to rest.
+would on a robot. With compute time ``c`` and control period ``dt``, the command computed from
+the state at step ``k`` arrives at ``t_k + c``: the previous command acts until then (inside a
+step, the step's command is the time-weighted mix of the two, which is what switching at
+``t_k + c`` does to a velocity-driven joint), and the next plan starts at step
+``k + max(1, ceil(c / dt))``. Until a first command arrives the robot is commanded to rest.
 ``--latency off`` applies every command at once (the paper's simulation); ``--latency both``
 reports both.
 
@@ -233,7 +235,7 @@ def run_episode(
         controller.reset()
         dt = base.control_dt
         u_applied = np.zeros(8)
-        pending: tuple[int, np.ndarray] | None = None
+        pending: tuple[float, np.ndarray] | None = None  # (arrival time, command)
         next_plan, last_plan = 0, 0
         compute: list[float] = []
         q0, _ = base.robot_state()
@@ -256,16 +258,20 @@ def run_episode(
                 c = time.perf_counter() - start
                 compute.append(c)
                 last_plan = k
-                if latency:
-                    pending = (k + round(c / dt), u)
-                    next_plan = k + max(1, math.ceil(c / dt))
-                else:
-                    pending = (k, u)
-                    next_plan = k + 1
-            if pending is not None and pending[0] <= k:
+                # The planner is busy until its command arrives; it plans again at the first
+                # control step after that (the state is sampled at control steps).
+                delay = c / dt if latency else 0.0
+                pending = (k + delay, u)
+                next_plan = k + max(1, math.ceil(delay - 1e-9))
+            u_step = u_applied
+            if pending is not None and pending[0] < k + 1:
+                # A command arriving inside this step acts for the rest of it: the step's
+                # command is the time-weighted mix (exact for the velocity-driven joints).
+                before = max(0.0, pending[0] - k)
+                u_step = before * u_applied + (1.0 - before) * pending[1]
                 u_applied = pending[1]
                 pending = None
-            action = np.clip(base.velocity_to_action(u_applied), -1.0, 1.0).astype(np.float32)
+            action = np.clip(base.velocity_to_action(u_step), -1.0, 1.0).astype(np.float32)
             _, _, terminated, truncated, info = env.step(action)
             steps = k + 1
             q, _ = base.robot_state()
@@ -315,18 +321,24 @@ def run_episode(
 
 
 def max_safe_speed(
-    safe: Callable[[float], bool], high: float, tolerance: float
+    safe: Callable[[float], bool], high: float, tolerance: float, step: float = 0.2
 ) -> tuple[float, bool, list[tuple[float, bool]]]:
-    """Bisection for the largest speed in [0, high] that ``safe`` accepts.
+    """The largest speed in [0, high] up to which ``safe`` accepts every probed speed.
 
-    Returns ``(speed, saturated, probes)``: ``saturated`` when ``high`` itself is safe (the
-    true limit is at least ``high``), ``speed = 0`` when 0 is unsafe; ``probes`` lists every
-    ``(speed, safe)`` evaluated. Assumes safety is monotone in speed (what the table means).
+    A scan upward in steps of ``step`` finds the first unsafe speed; a bisection between it and
+    the last safe one then narrows the limit to ``tolerance``. (A bisection alone would assume
+    that safety is monotone in the speed; the scan checks it on the grid.)
+
+    Returns ``(speed, saturated, probes)``: ``saturated`` when every speed up to ``high`` was
+    safe (the limit is at least ``high``), ``speed = 0`` when 0 is unsafe; ``probes`` lists
+    every ``(speed, safe)`` evaluated, in order.
+
+    Raises:
+        ValueError: when ``high``, ``tolerance`` or ``step`` is not a positive number.
     """
-    if not (math.isfinite(high) and high > 0.0):
-        raise ValueError(f"high must be > 0, got {high!r}")
-    if not (math.isfinite(tolerance) and tolerance > 0.0):
-        raise ValueError(f"tolerance must be > 0, got {tolerance!r}")
+    for name, value in (("high", high), ("tolerance", tolerance), ("step", step)):
+        if not (math.isfinite(value) and value > 0.0):
+            raise ValueError(f"{name} must be > 0, got {value!r}")
     probes: list[tuple[float, bool]] = []
 
     def probe(v: float) -> bool:
@@ -334,11 +346,17 @@ def max_safe_speed(
         probes.append((v, ok))
         return ok
 
-    if probe(high):
+    lo = 0.0
+    grid = [min(high, step * i) for i in range(1, math.ceil(high / step - 1e-9) + 1)]
+    for v in grid:
+        if not probe(v):
+            hi = v
+            break
+        lo = v
+    else:
         return high, True, probes
-    if not probe(0.0):
+    if lo == 0.0 and not probe(0.0):
         return 0.0, False, probes
-    lo, hi = 0.0, high
     while hi - lo > tolerance:
         mid = 0.5 * (lo + hi)
         if probe(mid):
@@ -362,9 +380,10 @@ def table_i(
     speed: float = 0.4,
     high: float = 1.5,
     tolerance: float = 0.02,
+    grid: float = 0.2,
     max_steps: int | None = None,
 ) -> tuple[list[dict[str, Any]], list[EpisodeRun]]:
-    """Table I rows (one per method) and the episodes at ``speed`` (with traces)."""
+    """Table I rows (one per method) and the episodes at ``speed`` (the first with traces)."""
     rows: list[dict[str, Any]] = []
     episodes: list[EpisodeRun] = []
     for method in methods:
@@ -397,7 +416,7 @@ def table_i(
                     return False
             return True
 
-        v_max, saturated, probes = max_safe_speed(safe, high, tolerance)
+        v_max, saturated, probes = max_safe_speed(safe, high, tolerance, grid)
         ok = [r for r in runs if r.success]
         all_ok = len(ok) == len(runs)
         compute = np.concatenate([[r.compute_ms_mean] * r.plans for r in runs])
@@ -633,6 +652,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--speed", type=float, default=0.4, help="Table I speed of the metrics")
     p.add_argument("--max-speed", type=float, default=1.5, help="Table I bisection upper end")
     p.add_argument("--tolerance", type=float, default=0.02, help="Table I bisection tolerance")
+    p.add_argument("--grid", type=float, default=0.2, help="Table I scan step before bisecting")
     p.add_argument("--runs", type=int, default=50, help="Table II runs per method")
     p.add_argument("--mpc-runs", type=int, default=None, help="Table II runs for MPC (fewer)")
     p.add_argument("--methods-i", nargs="+", default=list(TABLE_I_METHODS), choices=list(METHODS))
@@ -644,7 +664,7 @@ def build_parser() -> argparse.ArgumentParser:
 def _check_args(args: argparse.Namespace) -> None:
     if not args.seeds:
         raise SystemExit("--seeds needs at least one seed")
-    for name in ("speed", "max_speed", "tolerance"):
+    for name in ("speed", "max_speed", "tolerance", "grid"):
         value = getattr(args, name)
         if not (math.isfinite(value) and value > 0.0):
             raise SystemExit(f"--{name.replace('_', '-')} must be > 0, got {value!r}")
@@ -685,6 +705,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
                 speed=args.speed,
                 high=args.max_speed,
                 tolerance=args.tolerance,
+                grid=args.grid,
                 max_steps=args.max_steps,
             )
             rows_i += rows

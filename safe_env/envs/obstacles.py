@@ -82,7 +82,8 @@ class ObstacleTrajectories:
 
     Constant-velocity and oscillating obstacles are evaluated together with numpy; waypoint paths
     one by one. ``speed_scale`` multiplies every speed: velocities and path speeds directly,
-    oscillations through their frequency (so the peak speed scales, not the amplitude).
+    oscillations through their frequency (so the peak speed scales, not the amplitude). A
+    constant-velocity obstacle is at its ``position`` (plus jitter) at its ``anchor_time``.
 
     Args:
         obstacles: The scenario's obstacles.
@@ -106,6 +107,7 @@ class ObstacleTrajectories:
             m = o.motion
             if m.kind == "velocity":
                 self._vel[i] = m.velocity * speed_scale
+                self._p0[i] -= self._vel[i] * m.anchor_time
             elif m.kind == "oscillate":
                 self._amp[i] = m.amplitude
                 self._omega[i] = 2.0 * np.pi * speed_scale / m.period
