@@ -9,7 +9,7 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["GoalPlanner", "Planner"]
+__all__ = ["GoalPlanner", "Planner", "VelocityPlanner"]
 
 FloatArray = NDArray[np.float64]
 
@@ -37,7 +37,34 @@ class Planner(Protocol):
     ) -> tuple[NDArray[np.float32], None]: ...
 
 
-class GoalPlanner:
+class VelocityPlanner:
+    """Base of the planners here: subclasses set ``self.env`` (the unwrapped environment) and
+    implement :meth:`velocity`; this class adds the SB3 ``predict`` and a no-op ``reset``."""
+
+    env: Any
+
+    def reset(self) -> None:
+        """Forget what the last episode left behind (nothing, unless a subclass says so)."""
+
+    def velocity(self) -> FloatArray:
+        raise NotImplementedError
+
+    def predict(
+        self,
+        observation: Any = None,
+        state: Any = None,
+        episode_start: Any = None,
+        deterministic: bool = True,
+    ) -> tuple[NDArray[np.float32], None]:
+        """SB3 policy interface: the normalised action (8,) float32 and no recurrent state.
+
+        The observation is ignored: the planner reads the environment's state.
+        """
+        action = np.clip(self.env.velocity_to_action(self.velocity()), -1.0, 1.0)
+        return action.astype(np.float32), None
+
+
+class GoalPlanner(VelocityPlanner):
     """P-control of the base toward the current goal and of the arm toward a posture or target.
 
     * Base: ``v = base_gain * (goal - base)``, saturated in norm to ``speed_fraction`` of the
@@ -109,9 +136,6 @@ class GoalPlanner:
         self._arm_vadr = robot.qvel_adr[2:].copy()
         self._jac = np.zeros((3, self.env.model.nv))
 
-    def reset(self) -> None:
-        """Nothing to forget: the planner is memoryless."""
-
     def velocity(self) -> FloatArray:
         """The nominal velocity command (8,) for the environment's current state."""
         env = self.env
@@ -144,17 +168,3 @@ class GoalPlanner:
             dq /= ratio
         u[2:] = dq
         return u
-
-    def predict(
-        self,
-        observation: Any = None,
-        state: Any = None,
-        episode_start: Any = None,
-        deterministic: bool = True,
-    ) -> tuple[NDArray[np.float32], None]:
-        """SB3 policy interface: the normalised action (8,) float32 and no recurrent state.
-
-        The observation is ignored: the planner reads the environment's state.
-        """
-        action = np.clip(self.env.velocity_to_action(self.velocity()), -1.0, 1.0)
-        return action.astype(np.float32), None

@@ -11,14 +11,14 @@ from numpy.typing import NDArray
 from safe_env import _rdcbf
 from safe_env.envs.mobile_manipulator_v0 import MobileManipulatorEnv
 from safe_env.filter import obstacles_from_states, robot_model
-from safe_env.planners import GoalPlanner
+from safe_env.planners import GoalPlanner, VelocityPlanner
 
 __all__ = ["ApfPlanner"]
 
 FloatArray = NDArray[np.float64]
 
 
-class ApfPlanner:
+class ApfPlanner(VelocityPlanner):
     """Goal attraction plus obstacle repulsion, the paper's APF baseline (native, in Rust).
 
     * Attraction: the nominal command of :class:`~safe_env.planners.GoalPlanner` (P-control of
@@ -88,17 +88,3 @@ class ApfPlanner:
         u, report = self.apf.command(q, self.goal_planner.velocity())
         self.last_report = report
         return u
-
-    def predict(
-        self,
-        observation: Any = None,
-        state: Any = None,
-        episode_start: Any = None,
-        deterministic: bool = True,
-    ) -> tuple[NDArray[np.float32], None]:
-        """SB3 policy interface: the normalised action (8,) float32 and no recurrent state.
-
-        The observation is ignored: the planner reads the environment's state.
-        """
-        action = np.clip(self.env.velocity_to_action(self.velocity()), -1.0, 1.0)
-        return action.astype(np.float32), None

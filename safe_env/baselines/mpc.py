@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 
 from safe_env import geometry
 from safe_env.filter import robot_model
-from safe_env.planners import GoalPlanner, Planner
+from safe_env.planners import GoalPlanner, Planner, VelocityPlanner
 from safe_env.robot_model import RobotDescription, quat_to_mat
 
 __all__ = [
@@ -237,7 +237,7 @@ def _box_core(rotation: FloatArray, half_extents: FloatArray) -> tuple[FloatArra
     return axes, half, np.array(float(r_e))
 
 
-class MpcPlanner:
+class MpcPlanner(VelocityPlanner):
     """The paper's MPC baseline: track the nominal command, keep every capsule clear of every
     obstacle's predicted position over ``horizon`` steps, solved by IPOPT each call.
 
@@ -728,17 +728,3 @@ class MpcPlanner:
         lo, hi = env.velocity_limits
         self.last_plan_time = time.perf_counter() - start
         return np.clip(u, lo, hi)
-
-    def predict(
-        self,
-        observation: Any = None,
-        state: Any = None,
-        episode_start: Any = None,
-        deterministic: bool = True,
-    ) -> tuple[NDArray[np.float32], None]:
-        """SB3 policy interface: the normalised action (8,) float32 and no recurrent state.
-
-        The observation is ignored: the planner reads the environment's state.
-        """
-        action = np.clip(self.env.velocity_to_action(self.velocity()), -1.0, 1.0)
-        return action.astype(np.float32), None
