@@ -69,7 +69,7 @@ class _SlowConstant(rp.Controller):
 
 def test_latency_mode_applies_commands_late_and_plans_less_often(monkeypatch) -> None:
     slow = _SlowConstant(0.045)  # more than two control periods of 0.02 s
-    monkeypatch.setattr(rp, "make_controller", lambda method, env: slow)
+    monkeypatch.setattr(rp, "make_controller", lambda *args: slow)
     late = rp.run_episode("rdcbf", ENV_A, 0, latency=True, max_steps=30, trace=True)
     # A plan takes >= 3 periods (ceil(0.045 / 0.02)), so at most every third step plans, and
     # the observer is told the true interval since the previous plan.
@@ -138,3 +138,16 @@ def test_tiny_reproduction_writes_both_tables(tmp_path) -> None:
     stored = json.loads((out / "results.json").read_text())
     assert {r["method"] for r in stored["table_ii"]} == {"APF", "MPC(N=2)", "RDCBF"}
     assert all(r["frequency_hz"] > 0 for r in stored["table_i"])
+
+
+def test_shield_params_must_be_a_json_object(tmp_path, capsys) -> None:
+    with pytest.raises(SystemExit):
+        rp.main(["--shield-params", "[1, 2]", "--out", str(tmp_path)])
+    assert "--shield-params" in capsys.readouterr().err
+
+
+def test_shield_params_reach_the_filter() -> None:
+    env = __import__("gymnasium").make(ENV_A)
+    controller = rp.make_controller("rdcbf", env, {"gamma": 2.5})
+    assert controller.shield.shield_params.gamma == 2.5
+    env.close()

@@ -39,7 +39,7 @@ import argparse
 import json
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -140,12 +140,14 @@ class ShieldController(Controller):
     """The nominal GoalPlanner filtered by a shield variant (the shield's own construction:
     the scenario's uncertainty bounds and the default filter parameters)."""
 
-    def __init__(self, env: gymnasium.Env, variant: str) -> None:
+    def __init__(
+        self, env: gymnasium.Env, variant: str, shield_params: Mapping[str, Any] | None = None
+    ) -> None:
         self.env = env.unwrapped
         self.nominal = GoalPlanner(env)
         # The wrapper builds the filter exactly as `gymnasium.make(id, shield=variant)` does;
         # it is used for its filter only: the episode steps the plain env.
-        self.shield = ShieldWrapper(self.env, variant)
+        self.shield = ShieldWrapper(self.env, variant, shield_params)
 
     def reset(self) -> None:
         self.shield.sync_filter()
@@ -156,12 +158,15 @@ class ShieldController(Controller):
         return np.asarray(u_safe, dtype=np.float64), float(report.h_min)
 
 
-def make_controller(method: str, env: gymnasium.Env) -> Controller:
-    """The controller of a method name in :data:`METHODS` for ``env``."""
+def make_controller(
+    method: str, env: gymnasium.Env, shield_params: Mapping[str, Any] | None = None
+) -> Controller:
+    """The controller of a method name in :data:`METHODS` for ``env``; ``shield_params``
+    (filter parameters) apply to the CBF family only."""
     if method not in METHODS:
         raise ValueError(f"method must be one of {list(METHODS)}, got {method!r}")
     if method in SHIELDED:
-        return ShieldController(env, method)
+        return ShieldController(env, method, shield_params)
     if method == "apf":
         from safe_env.baselines.apf import ApfPlanner
 
@@ -209,6 +214,7 @@ def run_episode(
     stop_on_collision: bool = True,
     max_steps: int | None = None,
     trace: bool = False,
+    shield_params: Mapping[str, Any] | None = None,
 ) -> EpisodeRun:
     """Run ``method`` for one episode of ``env_id`` from ``seed``.
 
@@ -221,6 +227,7 @@ def run_episode(
         stop_on_collision: End the episode at the first collision (its outcome is known).
         max_steps: Cap on the steps (default: the registration's ``max_episode_steps``).
         trace: Keep the base path, h_min, true distance and obstacle positions per step.
+        shield_params: Filter parameters of the CBF family (defaults: the shield's own).
     """
     kwargs: dict[str, Any] = {}
     if obstacle_speed is not None:
@@ -230,7 +237,7 @@ def run_episode(
         base = env.unwrapped
         limit = env.spec.max_episode_steps if env.spec is not None else None
         steps_cap = int(max_steps if max_steps is not None else (limit or 1000))
-        controller = make_controller(method, env)
+        controller = make_controller(method, env, shield_params)
         env.reset(seed=seed)
         controller.reset()
         dt = base.control_dt
@@ -382,6 +389,7 @@ def table_i(
     tolerance: float = 0.02,
     grid: float = 0.2,
     max_steps: int | None = None,
+    shield_params: Mapping[str, Any] | None = None,
 ) -> tuple[list[dict[str, Any]], list[EpisodeRun]]:
     """Table I rows (one per method) and the episodes at ``speed`` (the first with traces)."""
     rows: list[dict[str, Any]] = []
@@ -401,6 +409,7 @@ def table_i(
                     stop_on_collision=False,
                     max_steps=max_steps,
                     trace=i == 0,
+                    shield_params=shield_params,
                 )
             )
             bar.update()
@@ -447,6 +456,7 @@ def table_ii(
     mpc_runs: int | None = None,
     first_seed: int = 0,
     max_steps: int | None = None,
+    shield_params: Mapping[str, Any] | None = None,
 ) -> tuple[list[dict[str, Any]], list[EpisodeRun]]:
     """Table II rows (one per method) and every episode (the first of each with traces)."""
     rows: list[dict[str, Any]] = []
@@ -465,6 +475,7 @@ def table_ii(
                     latency=latency,
                     max_steps=max_steps,
                     trace=i == 0,
+                    shield_params=shield_params,
                 )
             )
             bar.update()
@@ -544,6 +555,13 @@ def markdown_table_ii(rows: Sequence[dict[str, Any]]) -> str:
 # --------------------------------------------------------------------------------------- plots
 
 
+def _color(method: str) -> Any:
+    """One colour per method in every figure."""
+    import matplotlib
+
+    return matplotlib.colormaps["tab10"](list(METHODS).index(method) % 10)
+
+
 def plot_base_paths(episodes: Sequence[EpisodeRun], path: Path, title: str) -> Path | None:
     """Top-down base path of each method's traced episode over the obstacles' tracks."""
     import matplotlib
@@ -572,11 +590,11 @@ def plot_base_paths(episodes: Sequence[EpisodeRun], path: Path, title: str) -> P
         xy = np.asarray(e.trace["base"], dtype=float)
         outcome = "goal" if e.success else ("collision" if e.collided else "timeout")
         suffix = "" if e.latency else " (sync)"
-        (line,) = ax.plot(
-            xy[:, 0], xy[:, 1], lw=1.8, label=f"{METHODS[e.method]}{suffix}: {outcome}"
-        )
+        color = _color(e.method)
+        label = f"{METHODS[e.method]}{suffix}: {outcome}"
+        ax.plot(xy[:, 0], xy[:, 1], lw=1.8, color=color, label=label)
         if e.collided:
-            ax.plot(xy[-1, 0], xy[-1, 1], "x", ms=9, mew=2, color=line.get_color())
+            ax.plot(xy[-1, 0], xy[-1, 1], "x", ms=9, mew=2, color=color)
     ax.plot(*np.asarray(tr0["base"][0]), "ks", ms=6, label="start")
     for g, goal in enumerate(tr0["goals"]):
         ax.plot(*goal, "r*", ms=13, label="goal" if g == 0 else None)
@@ -610,9 +628,13 @@ def plot_h_min(episodes: Sequence[EpisodeRun], path: Path, title: str) -> Path |
         suffix = "" if e.latency else " (sync)"
         h = np.asarray(e.trace["h_min"], dtype=float)
         if e.method in SHIELDED and np.isfinite(h).any():
-            axes[0].plot(t, h, lw=1.2, label=f"{METHODS[e.method]}{suffix}")
+            axes[0].plot(t, h, lw=1.2, color=_color(e.method), label=f"{METHODS[e.method]}{suffix}")
         axes[1].plot(
-            t, np.asarray(e.trace["min_distance"]), lw=1.2, label=f"{METHODS[e.method]}{suffix}"
+            t,
+            np.asarray(e.trace["min_distance"]),
+            lw=1.2,
+            color=_color(e.method),
+            label=f"{METHODS[e.method]}{suffix}",
         )
     axes[0].axhline(0.0, color="k", lw=0.8)
     axes[0].set_ylabel("min h (shield's barrier)")
@@ -640,6 +662,16 @@ def _episode_record(e: EpisodeRun) -> dict[str, Any]:
     return d
 
 
+def _json_object(text: str) -> dict[str, Any]:
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as err:
+        raise argparse.ArgumentTypeError(f"not JSON: {text!r} ({err})") from err
+    if not isinstance(value, dict):
+        raise argparse.ArgumentTypeError(f"expected a JSON object, got {text!r}")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="python -m training.reproduce_paper",
@@ -658,6 +690,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--methods-i", nargs="+", default=list(TABLE_I_METHODS), choices=list(METHODS))
     p.add_argument("--methods-ii", nargs="+", default=list(TABLE_II_METHODS), choices=list(METHODS))
     p.add_argument("--max-steps", type=int, default=None, help="cap on episode steps (tests)")
+    p.add_argument(
+        "--shield-params",
+        type=_json_object,
+        default=None,
+        help="filter parameters of the CBF family as JSON, e.g. '{\"gamma\": 3}'",
+    )
     return p
 
 
@@ -692,6 +730,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
         "command": "python -m training.reproduce_paper "
         + " ".join(argv if argv is not None else __import__("sys").argv[1:]),
         "machine": machine_info(),
+        "shield_params": args.shield_params,
     }
     md = ["# Paper reproduction: Tables I and II", ""]
     if args.table in ("1", "both"):
@@ -707,6 +746,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
                 tolerance=args.tolerance,
                 grid=args.grid,
                 max_steps=args.max_steps,
+                shield_params=args.shield_params,
             )
             rows_i += rows
             eps_i += eps
@@ -741,7 +781,12 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
         eps_ii: list[EpisodeRun] = []
         for lat in modes:
             rows, eps = table_ii(
-                args.methods_ii, args.runs, lat, mpc_runs=args.mpc_runs, max_steps=args.max_steps
+                args.methods_ii,
+                args.runs,
+                lat,
+                mpc_runs=args.mpc_runs,
+                max_steps=args.max_steps,
+                shield_params=args.shield_params,
             )
             rows_ii += rows
             eps_ii += eps
