@@ -655,6 +655,18 @@ def plot_h_min(episodes: Sequence[EpisodeRun], path: Path, title: str) -> Path |
 # ------------------------------------------------------------------------------------------ cli
 
 
+def _figures(
+    episodes: Sequence[EpisodeRun], modes: Sequence[bool], out: Path, scenario: str, title: str
+) -> None:
+    """``base_paths_<scenario>[_sync].png`` and ``h_min_<scenario>[_sync].png`` per mode."""
+    for latency in modes:
+        tag = "" if latency else "_sync"
+        chosen = [e for e in episodes if e.latency == latency]
+        full = f"{title}, latency {'on' if latency else 'off'}"
+        plot_base_paths(chosen, out / f"base_paths_{scenario}{tag}.png", full)
+        plot_h_min(chosen, out / f"h_min_{scenario}{tag}.png", full)
+
+
 def _episode_record(e: EpisodeRun) -> dict[str, Any]:
     d = asdict(e)
     d.pop("trace")
@@ -761,21 +773,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
             markdown_table_i(rows_i),
             "",
         ]
-        for lat in modes:
-            tag = "" if lat else "_sync"
-            sel = [e for e in eps_i if e.latency == lat]
-            plot_base_paths(
-                sel,
-                out / f"base_paths_a{tag}.png",
-                f"Scenario A at {args.speed} m/s, seed "
-                f"{args.seeds[0]}, latency {'on' if lat else 'off'}",
-            )
-            plot_h_min(
-                sel,
-                out / f"h_min_a{tag}.png",
-                f"Scenario A at {args.speed} m/s, seed "
-                f"{args.seeds[0]}, latency {'on' if lat else 'off'}",
-            )
+        _figures(eps_i, modes, out, "a", f"Scenario A at {args.speed} m/s, seed {args.seeds[0]}")
     if args.table in ("2", "both"):
         rows_ii: list[dict[str, Any]] = []
         eps_ii: list[EpisodeRun] = []
@@ -801,19 +799,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
             markdown_table_ii(rows_ii),
             "",
         ]
-        for lat in modes:
-            tag = "" if lat else "_sync"
-            sel = [e for e in eps_ii if e.latency == lat]
-            plot_base_paths(
-                sel,
-                out / f"base_paths_b{tag}.png",
-                f"Scenario B, seed 0, latency {'on' if lat else 'off'}",
-            )
-            plot_h_min(
-                sel,
-                out / f"h_min_b{tag}.png",
-                f"Scenario B, seed 0, latency {'on' if lat else 'off'}",
-            )
+        _figures(eps_ii, modes, out, "b", "Scenario B, seed 0")
     result["wall_s"] = time.perf_counter() - started
     md += [
         f"Command: `{result['command']}`; wall time {result['wall_s']:.0f} s on "
