@@ -22,7 +22,7 @@ help:
 	@echo "make test   - set up everything, then run every test (cargo + pytest)"
 	@echo "make lint   - cargo fmt --check, clippy, ruff"
 	@echo "make bench  - criterion benchmarks of the Rust core"
-	@echo "make paper  - rebuild the paper's Tables I and II (reports/paper/, about an hour)"
+	@echo "make paper  - rebuild the paper's Tables I and II (reports/paper/, about 45 min)"
 
 $(PY):
 	python3 -m venv $(VENV)
@@ -78,7 +78,8 @@ bench:
 # The README's reproduced tables; PAPER_ARGS adds or overrides options.
 PAPER_ARGS ?=
 paper: setup
-	$(PY) -m training.reproduce_paper --table both --latency both --out reports/paper $(PAPER_ARGS)
+	$(PY) -m training.reproduce_paper --table both --latency both --seeds 0 1 2 3 4 --runs 50 \
+	  --mpc-runs 10 --out reports/paper $(PAPER_ARGS)
 
 clean:
 	rm -rf $(VENV) target

@@ -140,10 +140,10 @@ def test_tiny_reproduction_writes_both_tables(tmp_path) -> None:
     assert all(r["frequency_hz"] > 0 for r in stored["table_i"])
 
 
-def test_shield_params_must_be_a_json_object(tmp_path, capsys) -> None:
+def test_shield_param_must_be_an_assignment(tmp_path, capsys) -> None:
     with pytest.raises(SystemExit):
-        rp.main(["--shield-params", "[1, 2]", "--out", str(tmp_path)])
-    assert "--shield-params" in capsys.readouterr().err
+        rp.main(["--shield-param", "gamma", "--out", str(tmp_path)])
+    assert "--shield-param" in capsys.readouterr().err
 
 
 def test_shield_params_reach_the_filter() -> None:
@@ -151,3 +151,10 @@ def test_shield_params_reach_the_filter() -> None:
     controller = rp.make_controller("rdcbf", env, {"gamma": 2.5})
     assert controller.shield.shield_params.gamma == 2.5
     env.close()
+
+
+@pytest.mark.parametrize(("value", "message"), [("gama=3", "gama"), ("gamma=-3", "gamma")])
+def test_bad_shield_param_fails_before_any_run(value: str, message: str, tmp_path) -> None:
+    with pytest.raises(SystemExit, match=f"--shield-param: .*{message}"):
+        rp.main(["--shield-param", value, "--out", str(tmp_path)])
+    assert not (tmp_path / "tables.md").exists()

@@ -674,14 +674,13 @@ def _episode_record(e: EpisodeRun) -> dict[str, Any]:
     return d
 
 
-def _json_object(text: str) -> dict[str, Any]:
+def _assignment(text: str) -> tuple[str, Any]:
+    from training.train import parse_assignment
+
     try:
-        value = json.loads(text)
-    except json.JSONDecodeError as err:
-        raise argparse.ArgumentTypeError(f"not JSON: {text!r} ({err})") from err
-    if not isinstance(value, dict):
-        raise argparse.ArgumentTypeError(f"expected a JSON object, got {text!r}")
-    return value
+        return parse_assignment(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(str(err)) from err
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -703,10 +702,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--methods-ii", nargs="+", default=list(TABLE_II_METHODS), choices=list(METHODS))
     p.add_argument("--max-steps", type=int, default=None, help="cap on episode steps (tests)")
     p.add_argument(
-        "--shield-params",
-        type=_json_object,
-        default=None,
-        help="filter parameters of the CBF family as JSON, e.g. '{\"gamma\": 3}'",
+        "--shield-param",
+        type=_assignment,
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a filter parameter of the CBF family, e.g. gamma=20 (repeatable)",
     )
     return p
 
@@ -734,6 +735,14 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
 
     args = build_parser().parse_args(argv)
     _check_args(args)
+    args.shield_params = dict(args.shield_param) or None
+    if args.shield_params:
+        from safe_env.filter import make_params
+
+        try:  # fail now, not after an hour of baselines
+            make_params("rdcbf", args.shield_params).validate()
+        except (TypeError, ValueError) as err:
+            raise SystemExit(f"--shield-param: {err}") from err
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     modes = {"on": [True], "off": [False], "both": [True, False]}[args.latency]

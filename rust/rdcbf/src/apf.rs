@@ -30,6 +30,7 @@ use crate::geometry::closest_points_point_segment;
 use crate::kinematics::{FkState, RobotModel};
 use crate::math::{Jacobian, Point3, Real, Vector3, VectorN, NDOF};
 use crate::obstacle::{Obstacle, Shape};
+use crate::params::positive;
 
 /// The base's degrees of freedom are `0..BASE_DOFS`, the arm's the rest.
 pub const BASE_DOFS: usize = 2;
@@ -62,17 +63,6 @@ impl Default for ApfParams {
             min_distance: 0.02,
             cell_size: 0.1,
         }
-    }
-}
-
-fn positive(name: &'static str, v: Real) -> Result<()> {
-    if v.is_finite() && v > 0.0 {
-        Ok(())
-    } else {
-        Err(RdcbfError::InvalidArgument {
-            name,
-            reason: format!("must be finite and > 0, got {v}"),
-        })
     }
 }
 

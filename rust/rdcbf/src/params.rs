@@ -151,7 +151,8 @@ impl Default for FilterParams {
     }
 }
 
-fn positive(name: &'static str, v: Real) -> Result<()> {
+/// `Ok` when `v` is finite and > 0, else an [`RdcbfError::InvalidArgument`] naming `name`.
+pub(crate) fn positive(name: &'static str, v: Real) -> Result<()> {
     if v.is_finite() && v > 0.0 {
         Ok(())
     } else {
