@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import abc
 from typing import Any, Protocol, runtime_checkable
 
 import gymnasium
@@ -37,17 +38,18 @@ class Planner(Protocol):
     ) -> tuple[NDArray[np.float32], None]: ...
 
 
-class VelocityPlanner:
+class VelocityPlanner(abc.ABC):
     """Base of the planners here: subclasses set ``self.env`` (the unwrapped environment) and
     implement :meth:`velocity`; this class adds the SB3 ``predict`` and a no-op ``reset``."""
 
     env: Any
 
-    def reset(self) -> None:
+    def reset(self) -> None:  # noqa: B027 (a deliberate no-op default, not abstract)
         """Forget what the last episode left behind (nothing, unless a subclass says so)."""
 
+    @abc.abstractmethod
     def velocity(self) -> FloatArray:
-        raise NotImplementedError
+        """The velocity command (8,) float64 for the environment's current state."""
 
     def predict(
         self,

@@ -35,6 +35,7 @@ Output (``--out``): ``tables.md`` (ours beside the paper's), ``table_i.csv``,
 
 from __future__ import annotations
 
+import abc
 import argparse
 import json
 import math
@@ -108,7 +109,7 @@ PAPER_TABLE_II: dict[str, tuple[float, float | None]] = {
 # --------------------------------------------------------------------------------- controllers
 
 
-class Controller:
+class Controller(abc.ABC):
     """One planning call per invocation: the velocity command for the env's current state.
 
     ``command(dt)`` receives the simulated time since the previous call (the observer of the
@@ -116,11 +117,13 @@ class Controller:
     value (NaN for planners without one).
     """
 
+    @abc.abstractmethod
     def reset(self) -> None:
-        raise NotImplementedError
+        """Start a new episode (called after ``env.reset``)."""
 
+    @abc.abstractmethod
     def command(self, dt: float) -> tuple[np.ndarray, float]:
-        raise NotImplementedError
+        """``(u, h_min)`` for the env's current state."""
 
 
 class PlannerController(Controller):
@@ -373,6 +376,13 @@ def max_safe_speed(
     return lo, False, probes
 
 
+def _frequency(runs: Sequence[EpisodeRun]) -> float:
+    """Planning frequency (Hz) over several episodes: 1 / the mean time of all their plans."""
+    plans = sum(r.plans for r in runs)
+    total_ms = sum(r.compute_ms_mean * r.plans for r in runs)
+    return 1e3 * plans / total_ms if total_ms > 0 else math.nan
+
+
 def _progress(total: int, desc: str) -> Any:
     from tqdm.auto import tqdm
 
@@ -428,7 +438,6 @@ def table_i(
         v_max, saturated, probes = max_safe_speed(safe, high, tolerance, grid)
         ok = [r for r in runs if r.success]
         all_ok = len(ok) == len(runs)
-        compute = np.concatenate([[r.compute_ms_mean] * r.plans for r in runs])
         rows.append(
             {
                 "method": METHODS[method],
@@ -436,7 +445,7 @@ def table_i(
                 "max_safe_speed": v_max,
                 "max_safe_speed_saturated": saturated,
                 "speed_probes": probes,
-                "frequency_hz": 1e3 / float(np.mean(compute)),
+                "frequency_hz": _frequency(runs),
                 "compute_ms_p99": float(max(r.compute_ms_p99 for r in runs)),
                 "success_at_speed": f"{len(ok)}/{len(runs)}",
                 "collisions_at_speed": sum(r.collided for r in runs),
@@ -481,13 +490,12 @@ def table_ii(
             bar.update()
         bar.close()
         episodes.extend(done)
-        compute = np.concatenate([[r.compute_ms_mean] * r.plans for r in done])
         rows.append(
             {
                 "method": METHODS[method],
                 "latency": "on" if latency else "off",
                 "runs": n,
-                "frequency_hz": 1e3 / float(np.mean(compute)),
+                "frequency_hz": _frequency(done),
                 "compute_ms_p99": float(max(r.compute_ms_p99 for r in done)),
                 "success_rate": float(np.mean([r.success for r in done])),
                 "collision_rate": float(np.mean([r.collided for r in done])),
