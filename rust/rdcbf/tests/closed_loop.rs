@@ -19,11 +19,11 @@ use rdcbf::obstacle::Obstacle;
 use rdcbf::params::{FilterParams, Variant};
 use rdcbf::qp::QpOutcome;
 
-const DT: Real = 0.02;
-const AMPLITUDE: [Real; 8] = [0.15, 0.20, 0.5, 0.5, 0.15, 0.35, 0.25, 0.45];
-const FREQUENCY: [Real; 8] = [0.5, 0.4, 0.6, 0.5, 0.7, 0.6, 0.8, 0.9];
-const VELOCITY_SCALE: Real = 0.6;
-const HOME: [Real; 6] = [0.0, -2.4, 2.3, -1.5, -std::f64::consts::FRAC_PI_2, 0.0];
+mod filter_support;
+// The control period, the paper's disturbance, the 60 % velocity information, the arm's home
+// posture and the nominal P-controller are those of the shared scenarios; this test draws its
+// own layouts and disturbance phases.
+use filter_support::{nominal, AMPLITUDE, DT, FREQUENCY, HOME, VELOCITY_SCALE};
 
 struct Rng(u64);
 impl Rng {
@@ -191,19 +191,6 @@ fn clutter(rng: &mut Rng) -> Layout {
         goal: [0.0, 8.0],
         arena: [-2.5, 2.5, -10.0, 20.0],
     }
-}
-
-fn nominal(q: &VectorN, goal: [Real; 2]) -> VectorN {
-    let mut u = VectorN::zeros();
-    let (ex, ey) = (goal[0] - q[0], goal[1] - q[1]);
-    let n = (ex * ex + ey * ey).sqrt();
-    let s = (1.5 * n).min(0.8) / n.max(1e-9);
-    u[0] = ex * s;
-    u[1] = ey * s;
-    for k in 0..6 {
-        u[2 + k] = (2.0 * (HOME[k] - q[2 + k])).clamp(-1.5, 1.5);
-    }
-    u
 }
 
 /// Independent safety measure: the smallest `h` over all (capsule, obstacle) pairs.
