@@ -3,6 +3,7 @@ filter against the native one on logged states, and a tiny run of the whole benc
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -154,3 +155,55 @@ def test_cli_rejects_unknown_scenarios(capsys):
     with pytest.raises(SystemExit):
         benchmark.main(["--scenarios", "A,C"])
     assert "unknown scenarios ['C']" in capsys.readouterr().err
+
+
+def test_shield_log_holds_everything_the_filter_was_given(tmp_path):
+    """The log of training.shield_log replays through a filter built from the log alone and
+    answers the logged commands (the Rust env_log bench asserts the same)."""
+    from safe_env import _rdcbf
+    from training import shield_log
+
+    log = shield_log.record_log("safe_env/MobileManipulatorApproach-v0", steps=25, seed=3)
+    assert log["format"] == shield_log.FORMAT and log["runs_agree"]
+    assert log["python"]["filter_us_p50"] > 0.0
+    path = tmp_path / "log.json"
+    path.write_text(json.dumps(log), encoding="utf-8")
+    log = json.loads(path.read_text(encoding="utf-8"))
+
+    def inf(v, sign):
+        return sign * math.inf if v is None else v
+
+    model = _rdcbf.RobotModel(log["model"]["bodies"], log["model"]["capsules"])
+    position = np.array([[inf(lo, -1), inf(hi, 1)] for lo, hi in log["position_limits"]])
+    native = _rdcbf.Filter(
+        model,
+        log["velocity_lo"],
+        log["velocity_hi"],
+        params=_rdcbf.FilterParams(**log["params"]),
+        position_limits=position,
+        workspace=log["workspace"],
+        self_pairs=[tuple(p) for p in log["self_pairs"]],
+    )
+    steps = 0
+    for episode in log["episodes"]:
+        native.reset()
+        native.set_obstacles(
+            [getattr(_rdcbf.Obstacle, o["kind"])(*o["args"]) for o in episode["obstacles"]]
+        )
+        for s in episode["steps"]:
+            native.update_obstacles(s["positions"], s["velocities"])
+            u, _ = native.step(s["q"], s["qdot"], s["u_nom"], s["dt"])
+            np.testing.assert_allclose(u, s["u_safe"], atol=1e-12)
+            steps += 1
+    assert steps == 25
+
+
+def test_criterion_median_names_the_missing_file(tmp_path):
+    from training import shield_log
+
+    with pytest.raises(FileNotFoundError, match="env_log"):
+        shield_log.criterion_median_us(target=tmp_path)
+    est = tmp_path / "criterion" / shield_log.BENCH_ID / "new"
+    est.mkdir(parents=True)
+    (est / "estimates.json").write_text('{"median": {"point_estimate": 12500.0}}')
+    assert shield_log.criterion_median_us(target=tmp_path) == pytest.approx(12.5)

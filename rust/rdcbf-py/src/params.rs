@@ -3,40 +3,9 @@
 use pyo3::exceptions::PyTypeError;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
-use rdcbf::params::{Feasibility, FilterParams, Variant};
+use rdcbf::params::{FilterParams, ParamValue};
 
 use crate::errors::{invalid, to_py};
-
-macro_rules! float_fields {
-    ($mac:ident) => {
-        $mac!(
-            gamma,
-            alpha,
-            beta,
-            mu,
-            omega0,
-            omega1,
-            eps_v_abs,
-            eps_v_rel,
-            horizon,
-            robot_horizon,
-            margin,
-            activation_distance,
-            self_margin,
-            floor_margin,
-            min_row_norm,
-            intervention_tolerance,
-            backup_horizon,
-            backup_margin,
-            backup_buffer
-        )
-    };
-}
-macro_rules! bool_fields {
-    ($mac:ident) => {
-        $mac!(self_collision, floor, joint_limits)
-    };
-}
 
 /// The filter's parameters. Construct with keyword arguments (any subset; the rest keep the
 /// core's defaults): `FilterParams(variant="rdcbf", gamma=5.0, ...)`. `validate()` checks the
@@ -48,54 +17,32 @@ pub struct PyFilterParams {
 }
 
 impl PyFilterParams {
+    /// Sets `key` from a Python value of the parameter's kind (the names and kinds are the
+    /// core's, `FilterParams::get`).
     fn set(&mut self, key: &str, value: &Bound<'_, PyAny>) -> PyResult<()> {
-        let p = &mut self.inner;
-        let as_float = |v: &Bound<'_, PyAny>| -> PyResult<f64> {
-            v.extract::<f64>()
-                .map_err(|_| invalid(format!("parameter `{key}` must be a number, got {v}")))
+        let Some(current) = self.inner.get(key) else {
+            return Err(invalid(format!(
+                "unknown filter parameter `{key}`; known: {}",
+                FilterParams::names().join(", ")
+            )));
         };
-        let as_bool = |v: &Bound<'_, PyAny>| -> PyResult<bool> {
-            v.extract::<bool>()
-                .map_err(|_| invalid(format!("parameter `{key}` must be a bool, got {v}")))
-        };
-        macro_rules! try_float {
-            ($($f:ident),*) => { $(if key == stringify!($f) { p.$f = as_float(value)?; return Ok(()); })* };
-        }
-        macro_rules! try_bool {
-            ($($f:ident),*) => { $(if key == stringify!($f) { p.$f = as_bool(value)?; return Ok(()); })* };
-        }
-        float_fields!(try_float);
-        bool_fields!(try_bool);
-        if key == "variant" {
-            let name: String = value
-                .extract()
-                .map_err(|_| invalid(format!("parameter `variant` must be a str, got {value}")))?;
-            p.variant = Variant::from_name(&name).map_err(to_py)?;
-            return Ok(());
-        }
-        if key == "feasibility" {
-            let name: String = value.extract().map_err(|_| {
-                invalid(format!(
-                    "parameter `feasibility` must be a str, got {value}"
-                ))
-            })?;
-            p.feasibility = Feasibility::from_name(&name).map_err(to_py)?;
-            return Ok(());
-        }
-        Err(invalid(format!(
-            "unknown filter parameter `{key}`; known: {}",
-            Self::names().join(", ")
-        )))
-    }
-
-    fn names() -> Vec<&'static str> {
-        let mut names = vec!["variant", "feasibility"];
-        macro_rules! push {
-            ($($f:ident),*) => { $(names.push(stringify!($f));)* };
-        }
-        float_fields!(push);
-        bool_fields!(push);
-        names
+        let name: String;
+        let v =
+            match current {
+                ParamValue::Real(_) => ParamValue::Real(value.extract::<f64>().map_err(|_| {
+                    invalid(format!("parameter `{key}` must be a number, got {value}"))
+                })?),
+                ParamValue::Bool(_) => ParamValue::Bool(value.extract::<bool>().map_err(|_| {
+                    invalid(format!("parameter `{key}` must be a bool, got {value}"))
+                })?),
+                ParamValue::Name(_) => {
+                    name = value.extract().map_err(|_| {
+                        invalid(format!("parameter `{key}` must be a str, got {value}"))
+                    })?;
+                    ParamValue::Name(&name)
+                }
+            };
+        self.inner.set(key, v).map_err(to_py)
     }
 }
 
@@ -121,7 +68,7 @@ impl PyFilterParams {
     /// The names of every parameter.
     #[staticmethod]
     fn field_names() -> Vec<&'static str> {
-        Self::names()
+        FilterParams::names()
     }
 
     /// Checks domains and the RDCBF theorem's conditions; raises ParameterError or
@@ -133,14 +80,14 @@ impl PyFilterParams {
     /// The parameters as a dict (the keyword arguments that rebuild them).
     fn to_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let d = PyDict::new(py);
-        let p = &self.inner;
-        d.set_item("variant", p.variant.name())?;
-        d.set_item("feasibility", p.feasibility.name())?;
-        macro_rules! put {
-            ($($f:ident),*) => { $(d.set_item(stringify!($f), p.$f)?;)* };
+        for key in FilterParams::names() {
+            match self.inner.get(key) {
+                Some(ParamValue::Real(v)) => d.set_item(key, v)?,
+                Some(ParamValue::Bool(v)) => d.set_item(key, v)?,
+                Some(ParamValue::Name(v)) => d.set_item(key, v)?,
+                None => {} // every listed name has a value
+            }
         }
-        float_fields!(put);
-        bool_fields!(put);
         Ok(d)
     }
 

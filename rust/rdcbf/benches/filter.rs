@@ -18,6 +18,13 @@
 //! `scenario_b_wide` (the same run with pairs activated up to 2 m: about 150 rows, the size of
 //! the paper's scenario B QP).
 //!
+//! Group `env_log`, when `RDCBF_SHIELD_LOG` names a log of `python -m training.shield_log`: the
+//! states the Python shield met in the MuJoCo env, replayed with the filter it built (robot from
+//! the MJCF, its limits and parameters), in the order logged. `update_step` is the shield's path
+//! (every obstacle moved to its measured position and velocity, as `Filter.update_obstacles`
+//! does, then `Filter::step`), the work the shield times from Python; `step` is the core step
+//! alone. The filter is reset at each logged episode's start, as the shield does.
+//!
 //! Times are the benchmark thread's CPU time (`CLOCK_THREAD_CPUTIME_ID`), not wall-clock
 //! time: on a shared machine the wall clock also counts the time other processes hold the
 //! core, while the thread's CPU time is what one core spends on the step. Set
@@ -27,10 +34,13 @@
 
 #[path = "../tests/filter_support/mod.rs"]
 mod filter_support;
+#[path = "support/shield_log.rs"]
+mod shield_log;
 #[path = "support/thread_cpu.rs"]
 mod thread_cpu;
 
 use std::hint::black_box;
+use std::path::Path;
 use std::time::Duration;
 
 use criterion::measurement::Measurement;
@@ -179,11 +189,124 @@ fn bench_scenario<M: Measurement>(c: &mut Criterion<M>, rec: &Recording) {
     group.finish();
 }
 
+/// The `env_log` group (module docs): the logged env states through the shield's path.
+fn bench_log<M: Measurement>(c: &mut Criterion<M>, log: &shield_log::ShieldLog) {
+    let order: Vec<(usize, usize)> = log
+        .episodes
+        .iter()
+        .enumerate()
+        .flat_map(|(e, ep)| (0..ep.steps.len()).map(move |s| (e, s)))
+        .collect();
+    assert!(!order.is_empty(), "the shield log has no steps");
+    let fresh = || {
+        let f = &log.filter;
+        Filter::with_self_pairs(
+            f.model().clone(),
+            *f.limits(),
+            *f.params(),
+            f.self_pairs().to_vec(),
+        )
+        .expect("the log's filter")
+    };
+    // The obstacles of each step, moved once here for `step` alone.
+    let moved: Vec<Vec<Obstacle>> = order
+        .iter()
+        .map(|&(e, s)| {
+            let (ep, st) = (&log.episodes[e], &log.episodes[e].steps[s]);
+            ep.obstacles
+                .iter()
+                .zip(st.positions.iter().zip(&st.velocities))
+                .map(|(o, (p, v))| o.moved_to(p, v).expect("a finite logged state"))
+                .collect()
+        })
+        .collect();
+    let mut rows = Vec::with_capacity(order.len());
+    let mut f = fresh();
+    for (k, &(e, s)) in order.iter().enumerate() {
+        if s == 0 {
+            f.reset();
+        }
+        let st = &log.episodes[e].steps[s];
+        let (u, report) = f
+            .step(&st.q, &st.qdot, &st.u_nom, &moved[k], st.dt)
+            .expect("step");
+        // The replay is the logged run: the same filter on the same inputs answers the same.
+        let gap = (u - st.u_safe).amax();
+        assert!(
+            gap < 1e-9,
+            "env_log: step {k} answers {gap:e} away from the logged command (reader or filter \
+             configuration differs from the shield's)"
+        );
+        rows.push(report.n_constraints);
+    }
+    rows.sort_unstable();
+    eprintln!(
+        "env_log: {} ({} episodes, {} steps, {} obstacles), QP rows p50 {} (max {}); the shield \
+         step from Python in the logged run: p50 {:.1} us, mean {:.1} us; replay answers the \
+         logged commands",
+        log.env_id,
+        log.episodes.len(),
+        order.len(),
+        log.episodes[0].obstacles.len(),
+        rows[rows.len() / 2],
+        rows[rows.len() - 1],
+        log.python_us_p50,
+        log.python_us_mean
+    );
+
+    let mut group = c.benchmark_group("env_log");
+    let mut f = fresh();
+    let mut work: Vec<Obstacle> = Vec::new();
+    let mut k = order.len() - 1;
+    group.bench_function("update_step", |b| {
+        b.iter(|| {
+            k = (k + 1) % order.len();
+            let (e, s) = order[k];
+            let (ep, st) = (&log.episodes[e], &log.episodes[e].steps[s]);
+            if s == 0 {
+                f.reset();
+                work.clear();
+                work.extend_from_slice(&ep.obstacles);
+            }
+            for (o, (p, v)) in work.iter_mut().zip(st.positions.iter().zip(&st.velocities)) {
+                *o = o.moved_to(p, v).expect("a finite logged state");
+            }
+            black_box(
+                f.step(black_box(&st.q), &st.qdot, &st.u_nom, &work, st.dt)
+                    .expect("step"),
+            )
+        })
+    });
+    let mut f = fresh();
+    let mut k = order.len() - 1;
+    group.bench_function("step", |b| {
+        b.iter(|| {
+            k = (k + 1) % order.len();
+            let (_, s) = order[k];
+            if s == 0 {
+                f.reset();
+            }
+            let st = &log.episodes[order[k].0].steps[s];
+            black_box(
+                f.step(black_box(&st.q), &st.qdot, &st.u_nom, &moved[k], st.dt)
+                    .expect("step"),
+            )
+        })
+    });
+    group.finish();
+}
+
 fn bench<M: Measurement>(c: &mut Criterion<M>) {
     bench_scenario(c, &record(scenario_a(), STEPS));
     bench_scenario(c, &record(scenario_b(), STEPS));
     // Pairs activated up to 2 m away: the paper's "more than 150 constraints".
     bench_scenario(c, &record_wide(STEPS));
+    match std::env::var_os("RDCBF_SHIELD_LOG") {
+        Some(path) => bench_log(c, &shield_log::load(Path::new(&path))),
+        None => eprintln!(
+            "env_log: skipped (set RDCBF_SHIELD_LOG to a log of `python -m training.shield_log`)"
+        ),
+    }
 }
 
 fn configured<M: Measurement>(c: Criterion<M>) -> Criterion<M> {

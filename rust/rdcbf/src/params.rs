@@ -341,6 +341,140 @@ impl FilterParams {
     }
 }
 
+/// A parameter's value, addressed by name: what [`FilterParams::set`] takes and
+/// [`FilterParams::get`] returns (the Python binding and the benches' logs use these, so the
+/// list of fields lives here once).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ParamValue<'a> {
+    /// A number (every `Real` field).
+    Real(Real),
+    /// A switch (`self_collision`, `floor`, `joint_limits`).
+    Bool(bool),
+    /// A mode by name (`variant`, `feasibility`).
+    Name(&'a str),
+}
+
+macro_rules! real_fields {
+    ($mac:ident) => {
+        $mac!(
+            gamma,
+            alpha,
+            beta,
+            mu,
+            omega0,
+            omega1,
+            eps_v_abs,
+            eps_v_rel,
+            horizon,
+            robot_horizon,
+            margin,
+            activation_distance,
+            self_margin,
+            floor_margin,
+            min_row_norm,
+            intervention_tolerance,
+            backup_horizon,
+            backup_margin,
+            backup_buffer
+        )
+    };
+}
+macro_rules! bool_fields {
+    ($mac:ident) => {
+        $mac!(self_collision, floor, joint_limits)
+    };
+}
+
+impl FilterParams {
+    /// Every parameter's name: `variant`, `feasibility`, then the numbers and the switches.
+    pub fn names() -> Vec<&'static str> {
+        let mut names = vec!["variant", "feasibility"];
+        macro_rules! push {
+            ($($f:ident),*) => { $(names.push(stringify!($f));)* };
+        }
+        real_fields!(push);
+        bool_fields!(push);
+        names
+    }
+
+    /// The value of the parameter `key`, `None` for an unknown name.
+    ///
+    /// # Example
+    /// ```
+    /// use rdcbf::params::{FilterParams, ParamValue};
+    /// let p = FilterParams::default();
+    /// assert_eq!(p.get("variant"), Some(ParamValue::Name("rdcbf")));
+    /// assert_eq!(p.get("gamma"), Some(ParamValue::Real(p.gamma)));
+    /// assert_eq!(p.get("nope"), None);
+    /// ```
+    pub fn get(&self, key: &str) -> Option<ParamValue<'static>> {
+        macro_rules! real {
+            ($($f:ident),*) => { $(if key == stringify!($f) { return Some(ParamValue::Real(self.$f)); })* };
+        }
+        macro_rules! switch {
+            ($($f:ident),*) => { $(if key == stringify!($f) { return Some(ParamValue::Bool(self.$f)); })* };
+        }
+        match key {
+            "variant" => return Some(ParamValue::Name(self.variant.name())),
+            "feasibility" => return Some(ParamValue::Name(self.feasibility.name())),
+            _ => {}
+        }
+        real_fields!(real);
+        bool_fields!(switch);
+        None
+    }
+
+    /// Sets the parameter `key` (no domain check: [`validate`](Self::validate) does those).
+    ///
+    /// # Errors
+    /// [`RdcbfError::InvalidArgument`] for an unknown name (the message lists the known ones),
+    /// a value of the wrong kind, or an unknown mode name.
+    ///
+    /// # Example
+    /// ```
+    /// use rdcbf::params::{FilterParams, ParamValue};
+    /// let mut p = FilterParams::default();
+    /// p.set("gamma", ParamValue::Real(2.0)).unwrap();
+    /// p.set("feasibility", ParamValue::Name("none")).unwrap();
+    /// assert_eq!((p.gamma, p.feasibility.name()), (2.0, "none"));
+    /// assert!(p.set("gamma", ParamValue::Bool(true)).is_err());
+    /// assert!(p.set("nope", ParamValue::Real(1.0)).is_err());
+    /// ```
+    pub fn set(&mut self, key: &str, value: ParamValue<'_>) -> Result<()> {
+        let Some(current) = self.get(key) else {
+            return Err(RdcbfError::InvalidArgument {
+                name: "key",
+                reason: format!(
+                    "unknown filter parameter `{key}`; known: {}",
+                    Self::names().join(", ")
+                ),
+            });
+        };
+        let wrong_kind = || RdcbfError::InvalidArgument {
+            name: "value",
+            reason: format!("parameter `{key}` takes a value like {current:?}, got {value:?}"),
+        };
+        match (key, value) {
+            ("variant", ParamValue::Name(n)) => self.variant = Variant::from_name(n)?,
+            ("feasibility", ParamValue::Name(n)) => self.feasibility = Feasibility::from_name(n)?,
+            (_, ParamValue::Real(v)) if matches!(current, ParamValue::Real(_)) => {
+                macro_rules! put {
+                    ($($f:ident),*) => { $(if key == stringify!($f) { self.$f = v; })* };
+                }
+                real_fields!(put);
+            }
+            (_, ParamValue::Bool(v)) if matches!(current, ParamValue::Bool(_)) => {
+                macro_rules! put {
+                    ($($f:ident),*) => { $(if key == stringify!($f) { self.$f = v; })* };
+                }
+                bool_fields!(put);
+            }
+            _ => return Err(wrong_kind()),
+        }
+        Ok(())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -350,6 +484,46 @@ mod tests {
         for v in Variant::ALL {
             FilterParams::for_variant(v).validate().unwrap();
         }
+    }
+
+    #[test]
+    fn every_name_reads_and_writes_its_own_field() {
+        let names = FilterParams::names();
+        let mut seen = std::collections::HashSet::new();
+        for &key in &names {
+            assert!(seen.insert(key), "{key} listed twice");
+            let mut p = FilterParams::default();
+            let changed = match p.get(key).expect(key) {
+                ParamValue::Real(v) => ParamValue::Real(v + 0.5),
+                ParamValue::Bool(b) => ParamValue::Bool(!b),
+                ParamValue::Name(_) if key == "variant" => ParamValue::Name("dcbf"),
+                ParamValue::Name(_) => ParamValue::Name("least_violation"),
+            };
+            p.set(key, changed).unwrap();
+            assert_eq!(p.get(key), Some(changed), "{key}");
+            // Exactly this field moved.
+            for &other in &names {
+                if other != key {
+                    assert_eq!(
+                        p.get(other),
+                        FilterParams::default().get(other),
+                        "{key} moved {other}"
+                    );
+                }
+            }
+            assert_ne!(p, FilterParams::default(), "{key} is not a field");
+        }
+        let err = FilterParams::default()
+            .set("gama", ParamValue::Real(1.0))
+            .unwrap_err();
+        assert!(err.to_string().contains("gama") && err.to_string().contains("gamma"));
+        let err = FilterParams::default()
+            .set("floor", ParamValue::Real(1.0))
+            .unwrap_err();
+        assert!(err.to_string().contains("floor"));
+        assert!(FilterParams::default()
+            .set("variant", ParamValue::Name("mpc"))
+            .is_err());
     }
 
     #[test]
