@@ -38,6 +38,8 @@ PolicySpec = Any
 SettingResult = Any
 
 __all__ = [
+    "OUTCOME_COLUMNS",
+    "TIMING_COLUMNS",
     "format_value",
     "markdown_table",
     "read_monitor",
@@ -62,6 +64,12 @@ TABLE_COLUMNS: tuple[tuple[str, str, str], ...] = (
     ("filter_us_p99", "filter p99 [µs]", ".0f"),
     ("env_steps_per_s", "env steps/s", ".0f"),
 )
+#: The columns measured by a clock: they differ from run to run, the others do not.
+TIMING_KEYS = ("filter_us_p50", "filter_us_p99", "env_steps_per_s")
+#: The outcome columns only (identical on every run of the same command on one machine).
+OUTCOME_COLUMNS = tuple(c for c in TABLE_COLUMNS if c[0] not in TIMING_KEYS)
+#: The timing columns with the row labels.
+TIMING_COLUMNS = tuple(c for c in TABLE_COLUMNS if c[0] in ("policy", "shield", *TIMING_KEYS))
 
 
 # ------------------------------------------------------------------------------------- tables
@@ -83,12 +91,16 @@ def format_value(value: Any, spec: str) -> str:
     return format(value, spec)
 
 
-def markdown_table(rows: Sequence[Mapping[str, Any]]) -> str:
-    """The comparison table (GitHub Markdown) of :data:`TABLE_COLUMNS` for metric rows."""
+def markdown_table(
+    rows: Sequence[Mapping[str, Any]],
+    columns: Sequence[tuple[str, str, str]] = TABLE_COLUMNS,
+) -> str:
+    """The comparison table (GitHub Markdown) of ``columns`` (default :data:`TABLE_COLUMNS`;
+    :data:`OUTCOME_COLUMNS` and :data:`TIMING_COLUMNS` split it) for metric rows."""
     lines = []
     for row in rows:
         cells = []
-        for key, _, spec in TABLE_COLUMNS:
+        for key, _, spec in columns:
             if spec == "status":
                 values = [row.get(k) for k in ("fallbacks", "relaxed", "braking")]
                 if any(v is None or (isinstance(v, float) and math.isnan(v)) for v in values):
@@ -98,8 +110,8 @@ def markdown_table(rows: Sequence[Mapping[str, Any]]) -> str:
             else:
                 cells.append(format_value(row.get(key), spec))
         lines.append(cells)
-    headers = [h for _, h, _ in TABLE_COLUMNS]
-    align = ["l" if f == "s" else "r" for _, _, f in TABLE_COLUMNS]
+    headers = [h for _, h, _ in columns]
+    align = ["l" if f == "s" else "r" for _, _, f in columns]
     return rollout.markdown_table(headers, lines, align)
 
 

@@ -5,14 +5,18 @@
 1. measures environment steps per second with and without the shield (the GoalPlanner driving);
 2. trains PPO twice on ``safe_env/MobileManipulatorApproach-v0`` with the same seed and
    hyperparameters (``training/hyperparams/ppo.yml``): once with the RDCBF shield in the loop,
-   once without;
-3. evaluates both policies and the GoalPlanner (the obstacle-blind nominal controller, as a
+   once without (a short run that shows the loop);
+3. evaluates the shipped policy ``pretrained/ppo_a_rdcbf`` (800k steps with the shield), both
+   policies just trained and the GoalPlanner (the obstacle-blind nominal controller, as a
    reference) without and with the shield, on the same evaluation seeds;
-4. prints the comparison table and the path of the report (``reports/demo_<stamp>/report.md``,
-   with plots and a video).
+4. prints the outcome table, then the timing table, and the path of the report
+   (``reports/demo_<stamp>/report.md``, with plots and a video).
 
-The default budget (``--timesteps 75000`` per run, ``--episodes 20``) finishes in about 15
-minutes on 2 CPU cores; larger budgets by flag. Runs go to ``runs/``, reports to ``reports/``.
+Training and evaluation are seeded and deterministic, so the outcome table is the same on every
+run of the same command on one machine (``tests/test_demo.py`` runs it twice at a tiny budget
+and compares); the timing table is measured and varies. The default budget (``--timesteps
+75000`` per run, ``--episodes 20``) takes about 5 minutes on 2 CPU cores; larger budgets by
+flag. Runs go to ``runs/``, reports to ``reports/``.
 """
 
 from __future__ import annotations
@@ -29,6 +33,8 @@ from training.common import machine_info, shield_label
 __all__ = ["DEFAULT_EPISODES", "DEFAULT_TIMESTEPS", "main", "measure_env_rate", "run_demo"]
 
 ENV_ID = "safe_env/MobileManipulatorApproach-v0"
+#: The shipped policy the demo evaluates beside the ones it trains.
+PRETRAINED = Path(__file__).resolve().parent.parent / "pretrained" / "ppo_a_rdcbf"
 #: PPO steps per training run of the default budget (two runs).
 DEFAULT_TIMESTEPS = 75_000
 #: Evaluation episodes per (policy, shield setting) of the default budget.
@@ -48,8 +54,11 @@ def run_demo(
     video: bool = True,
     progress: bool = True,
     command: Sequence[str] | None = None,
-) -> Path:
-    """Train, evaluate, print the table; returns the path of ``report.md``."""
+    pretrained: str | Path | None = PRETRAINED,
+    workers: int | None = None,
+) -> tuple[Path, str]:
+    """Train, evaluate, print the tables; returns the path of ``report.md`` and the outcome
+    table (``pretrained=None`` leaves the shipped policy out)."""
     from training import report
     from training.evaluate import evaluate, load_run, planner_spec
     from training.train import resolve_config, train
@@ -91,7 +100,10 @@ def run_demo(
             f"({result.steps_per_second:.0f} steps/s): {result.run_dir}"
         )
 
-    specs = [
+    specs = []
+    if pretrained is not None:
+        specs.append(load_run(pretrained, name=f"{Path(pretrained).name} (pretrained)"))
+    specs += [
         load_run(run_dirs[shield], name=f"PPO trained with {shield}"),
         load_run(run_dirs["none"], name="PPO trained without shield"),
         planner_spec("goal", env_id, name="GoalPlanner"),
@@ -107,18 +119,25 @@ def run_demo(
         video=video,
         progress=progress,
         command=command,
+        workers=workers,
     )
     timings["evaluate"] = time.perf_counter() - t0
     total = time.perf_counter() - start
-    print()
-    print(report.markdown_table([r.metrics() for r in results]))
+    rows = [r.metrics() for r in results]
+    outcome = report.markdown_table(rows, report.OUTCOME_COLUMNS)
+    print(
+        f"\noutcomes ({episodes} episodes per row, seeds {EVAL_SEED}-{EVAL_SEED + episodes - 1}):\n"
+    )
+    print(outcome)
+    print("\ntiming (measured in this run):\n")
+    print(report.markdown_table(rows, report.TIMING_COLUMNS))
     print(
         "\ntime: "
         + ", ".join(f"{k} {v:.0f} s" for k, v in timings.items())
         + f"; total {total / 60:.1f} min"
     )
     print(f"report: {report_path}")
-    return report_path
+    return report_path, outcome
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -137,6 +156,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--shield", default="rdcbf", help="shield variant to compare against none")
     p.add_argument("--runs-root", default="runs")
     p.add_argument("--reports-root", default="reports")
+    p.add_argument(
+        "--pretrained",
+        default=str(PRETRAINED),
+        help="a run folder evaluated beside the new runs ('none' to leave it out)",
+    )
     p.add_argument("--no-video", action="store_true")
     p.add_argument("--no-progress", action="store_true")
     return p
@@ -158,6 +182,9 @@ def main(argv: Sequence[str] | None = None) -> Path:
         parser.error(str(err))
     if variant is None:
         parser.error("--shield must name a shield variant to compare against no shield")
+    pretrained = None if args.pretrained.lower() == "none" else Path(args.pretrained)
+    if pretrained is not None and not (pretrained / "model.zip").is_file():
+        parser.error(f"--pretrained {args.pretrained!r} is not a run folder (no model.zip)")
     command = [sys.executable, "-m", "training.demo", *(argv if argv is not None else sys.argv[1:])]
     return run_demo(
         timesteps=args.timesteps,
@@ -169,7 +196,8 @@ def main(argv: Sequence[str] | None = None) -> Path:
         video=not args.no_video,
         progress=not args.no_progress,
         command=command,
-    )
+        pretrained=pretrained,
+    )[0]
 
 
 if __name__ == "__main__":
