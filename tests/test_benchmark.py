@@ -135,11 +135,16 @@ def test_tiny_benchmark_runs_and_prints_ratios(capsys):
             "10",
             "--repeats",
             "1",
+            "--ppo-steps",
+            "64",
             "--no-progress",
         ]
     )
     out = capsys.readouterr().out
     assert "machine:" in out and "| A |" in out and "Python / Rust" in out
+    ppo = result["scenarios"]["A"]["ppo"]
+    assert ppo["n_envs"] == 2 and ppo["timesteps"] == 64
+    assert all(v > 0.0 for v in ppo["steps_per_s"].values()) and "PPO steps/s (rdcbf)" in out
     s = result["scenarios"]["A"]
     for v in s["env_steps_per_s"].values():
         assert math.isfinite(v) and v > 0.0

@@ -15,6 +15,10 @@ filter step against the same RDCBF QP written the way a Python user would write 
 3. the agreement of the two (largest ``|u_python - u_rust|``), so the comparison is between two
    implementations of the same filter.
 
+With ``--ppo-steps N`` it also measures **PPO training throughput** (environment steps per
+wall-clock second of ``model.learn``, updates included) with the shipped hyperparameters and 2
+envs, unshielded and shielded, alternating, best of ``--repeats``; and the ratio of the two.
+
 The result is printed as ratios, with the machine described, and optionally written as JSON.
 """
 
@@ -48,6 +52,7 @@ __all__ = [
     "log_states",
     "main",
     "measure_env_rate",
+    "measure_ppo_rates",
     "run_benchmark",
 ]
 
@@ -115,6 +120,50 @@ def measure_env_rate(
         "physics_p50_us": physics_p50,
         "env_over_physics": step_p50 / physics_p50 if physics_p50 > 0 else math.nan,
         "shield_stats": stats,
+    }
+
+
+def measure_ppo_rate(
+    env_id: str, shield: str | None, timesteps: int, seed: int = 0
+) -> dict[str, Any]:
+    """PPO steps/s of one training run of ``timesteps`` steps (the shipped hyperparameters for
+    ``env_id``, no checkpoints), in a temporary folder."""
+    import tempfile
+
+    from training.train import resolve_config, train
+
+    config = resolve_config(env_id, seed=seed, shield=shield_label(shield), n_timesteps=timesteps)
+    config["checkpoint_freq"] = 0
+    with tempfile.TemporaryDirectory(prefix="ppo_rate_") as tmp:
+        result = train(config, Path(tmp) / "run", progress_bar=False, command=["benchmark"])
+    return {
+        "shield": shield_label(shield),
+        "n_envs": int(config["n_envs"]),
+        "timesteps": result.timesteps,
+        "wall_seconds": result.wall_seconds,
+        "steps_per_s": result.steps_per_second,
+    }
+
+
+def measure_ppo_rates(
+    env_id: str, timesteps: int, repeats: int = 1, seed: int = 0
+) -> dict[str, Any]:
+    """:func:`measure_ppo_rate` unshielded and with ``rdcbf``, alternating, best of
+    ``repeats``; ``shielded_over_unshielded`` is the ratio of the two bests."""
+    runs: dict[str, list[float]] = {"none": [], "rdcbf": []}
+    n_envs = 0
+    for _ in range(repeats):
+        for shield in (None, "rdcbf"):
+            r = measure_ppo_rate(env_id, shield, timesteps, seed)
+            runs[r["shield"]].append(r["steps_per_s"])
+            n_envs = r["n_envs"]
+    best = {k: max(v) for k, v in runs.items()}
+    return {
+        "timesteps": timesteps,
+        "n_envs": n_envs,
+        "steps_per_s": best,
+        "steps_per_s_all": runs,
+        "shielded_over_unshielded": best["rdcbf"] / best["none"],
     }
 
 
@@ -303,8 +352,10 @@ def run_benchmark(
     seed: int = 0,
     shield_params: Mapping[str, Any] | None = None,
     progress: bool = True,
+    ppo_steps: int = 0,
 ) -> dict[str, Any]:
-    """Everything of the module docstring; returns a JSON-serialisable dict."""
+    """Everything of the module docstring; returns a JSON-serialisable dict (``ppo_steps > 0``
+    adds the PPO throughput of each scenario)."""
     from tqdm.auto import tqdm
 
     out: dict[str, Any] = {"machine": machine_info(), "scenarios": {}}
@@ -336,6 +387,8 @@ def run_benchmark(
             "shield_stats": shielded["shield_stats"],
             "filters": compare_filters(env_id, log, shield_params, repeats),
         }
+        if ppo_steps > 0:
+            out["scenarios"][name]["ppo"] = measure_ppo_rates(env_id, ppo_steps, repeats, seed)
     return out
 
 
@@ -392,6 +445,25 @@ def format_benchmark(result: Mapping[str, Any]) -> str:
         "",
         " ".join(BENCHMARK_NOTES),
     ]
+    ppo = {name: s["ppo"] for name, s in result["scenarios"].items() if "ppo" in s}
+    if ppo:
+        lines += [
+            "",
+            "| scenario | PPO steps | envs | PPO steps/s (none) | PPO steps/s (rdcbf) "
+            "| rdcbf / none |",
+            "|---|---:|---:|---:|---:|---:|",
+        ]
+        for name, p in ppo.items():
+            r = p["steps_per_s"]
+            lines.append(
+                f"| {name} | {p['timesteps']} | {p['n_envs']} | {r['none']:.0f} | {r['rdcbf']:.0f} "
+                f"| {p['shielded_over_unshielded']:.2f} |"
+            )
+        lines += [
+            "",
+            "PPO steps/s: environment steps over the wall time of model.learn (rollouts and "
+            "updates), the shipped hyperparameters, best of the repeats.",
+        ]
     return "\n".join(lines)
 
 
@@ -406,6 +478,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--filter-steps", type=int, default=300, help="logged states per scenario")
     p.add_argument("--repeats", type=int, default=3, help="throughput measurements and log replays")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--ppo-steps",
+        type=int,
+        default=0,
+        help="also time PPO training of this many steps per run, with and without the shield",
+    )
     p.add_argument("--out", default=None, help="write the result as JSON here")
     p.add_argument("--no-progress", action="store_true")
     return p
@@ -421,7 +499,9 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
         parser.error(f"unknown scenarios {unknown}; choose from {sorted(SCENARIOS)}")
     for name in ("env_steps", "filter_steps", "repeats"):
         if getattr(args, name) < 1:
-            parser.error(f"--{name.replace('_', '-')} must be >= 1")
+            parser.error(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
+    if args.ppo_steps < 0:
+        parser.error(f"--ppo-steps must be >= 0, got {args.ppo_steps}")
     result = run_benchmark(
         scenarios,
         args.env_steps,
@@ -429,6 +509,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
         args.repeats,
         args.seed,
         progress=not args.no_progress,
+        ppo_steps=args.ppo_steps,
     )
     print(format_benchmark(result))
     if args.out:
