@@ -138,7 +138,7 @@ def test_obstacles_follow_their_trajectories_and_measured_velocity():
         for _ in range(30):
             obs, *_ = env.step(np.zeros(8))
         t = float(env.data.time)
-        pos, vel = env._trajectories.evaluate(t)
+        pos, vel = env.obstacle_trajectories.evaluate(t)
         states = env.measured_obstacles()
         assert len(states) == 22
         for k, s in enumerate(states):

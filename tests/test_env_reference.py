@@ -39,7 +39,7 @@ DISTANCE_TOL = 1e-9
 
 def _reference_contact(env: MobileManipulatorEnv) -> bool:
     robot = {int(g) for g in env.robot_description.geom_ids}
-    obstacles = {int(g) for g in env._built.obstacle_geoms}
+    obstacles = {int(g) for g in env.built_model.obstacle_geoms}
     for k in range(env.data.ncon):
         c = env.data.contact[k]
         g1, g2 = int(c.geom1), int(c.geom2)
@@ -53,7 +53,7 @@ def _reference_min_distance(env: MobileManipulatorEnv) -> float:
     best = env.distance_max
     fromto = np.zeros(6)
     for g1 in env.robot_description.geom_ids:
-        for g2 in env._built.obstacle_geoms:
+        for g2 in env.built_model.obstacle_geoms:
             dist = mujoco.mj_geomDistance(
                 env.model, env.data, int(g1), int(g2), env.distance_max, fromto
             )
@@ -106,13 +106,13 @@ def _reference_step(env: MobileManipulatorEnv, action: np.ndarray):
     m, d = env.model, env.data
     if env.scenario.disturbance.type == "noise":
         env._noise_d = env.np_random.normal(0.0, 1.0, N_DOF) * env.scenario.disturbance.amplitude
-    mocap = env._built.obstacle_mocap
+    mocap = env.built_model.obstacle_mocap
     touched = False
     d_sum = np.zeros(N_DOF)
     for _ in range(env.frame_skip):
         t = float(d.time)
         if len(mocap):
-            pos, vel = env._trajectories.evaluate(t)
+            pos, vel = env.obstacle_trajectories.evaluate(t)
             d.mocap_pos[mocap] = pos
             env._true_vel = vel
         dist = env._disturbance(t)
@@ -124,7 +124,7 @@ def _reference_step(env: MobileManipulatorEnv, action: np.ndarray):
         touched = _reference_contact(env) or touched
     env._last_d = d_sum / env.frame_skip
     if len(mocap):
-        pos, vel = env._trajectories.evaluate(float(d.time))
+        pos, vel = env.obstacle_trajectories.evaluate(float(d.time))
         d.mocap_pos[mocap] = pos
         env._true_vel = vel
     env._carry_object()
@@ -242,7 +242,7 @@ def test_aabb_cull_bounds_are_lower_bounds_and_keep_the_closest_pair():
         env.reset(seed=0)
         m, d = env.model, env.data
         robot = [int(g) for g in env.robot_description.geom_ids]
-        obstacles = [int(g) for g in env._built.obstacle_geoms]
+        obstacles = [int(g) for g in env.built_model.obstacle_geoms]
         cull = _rdcbf.AabbCull(robot, m.geom_aabb[robot], obstacles, m.geom_aabb[obstacles])
         assert cull.n_pairs == len(robot) * len(obstacles)
         rng = np.random.default_rng(0)

@@ -15,7 +15,7 @@ from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
 from numpy.typing import NDArray
 
 from safe_env import _rdcbf
-from safe_env.envs.model_builder import build_model
+from safe_env.envs.model_builder import BuiltModel, build_model
 from safe_env.envs.obstacles import (
     SHIELD_TYPES,
     ObstacleState,
@@ -442,6 +442,20 @@ class MobileManipulatorEnv(MujocoEnv, utils.EzPickle):
         # The precomputed time-only inputs (see _schedule); rebuilt at the first step.
         self._schedule_times: list[float] = []
         self._schedule_row = 0
+
+    # ------------------------------------------------------------------------------ inspection
+
+    @property
+    def built_model(self) -> BuiltModel:
+        """The compiled scene: the MuJoCo model and the indices of the obstacles' geoms and
+        mocap bodies (for tests and tools that check the env against MuJoCo directly)."""
+        return self._built
+
+    @property
+    def obstacle_trajectories(self) -> ObstacleTrajectories:
+        """The obstacles' true motion: ``evaluate(t)`` gives every position and velocity at
+        time ``t`` (what the mocap bodies follow; the shield sees measured values)."""
+        return self._trajectories
 
     # ------------------------------------------------------------------------------ shield hooks
 
