@@ -63,6 +63,81 @@ def test_ray_tasks_give_the_same_results(ray_head: str) -> None:
     assert "not defined for negative values" in failure.error
 
 
+# ------------------------------------------------------------------------------- searches
+
+CALLS: list[int] = []
+
+
+def _counted_square(x: int) -> int:
+    CALLS.append(x)
+    return _square_or_fail(x)
+
+
+def _first_above(limit: int):
+    """A verdict: decided at the first square above ``limit`` (its value), or when all are in
+    (None)."""
+
+    def verdict(results):
+        done = [r for r in results if r is not None]
+        above = [r for r in done if r > limit]
+        if above:
+            return True, above[0]
+        return len(done) == len(results), None
+
+    return verdict
+
+
+def _search(start: int, stop_at: int):
+    """Rounds of three consecutive numbers from ``start``, until a square above ``stop_at``;
+    returns the rounds' values."""
+    values = []
+    x = start
+    while True:
+        jobs = [executor.Job((x + k,), seed=x + k, replay=f"square {x + k}") for k in range(3)]
+        value = yield executor.Round(jobs, _first_above(stop_at))
+        values.append(value)
+        if value is not None:
+            return values
+        x += 3
+
+
+def _items():
+    from functools import partial
+
+    return [
+        executor.Search(partial(_search, 4, 60), label="a"),
+        executor.Job((2,), seed=2),
+        executor.Search(partial(_search, 5, 30), label="b"),
+        executor.Job((5,), seed=5),
+    ]
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_searches_run_their_rounds_and_return_their_value(workers: int) -> None:
+    batch = executor.run_jobs(_counted_square, _items(), workers=workers, progress=False)
+    assert batch.results == [[None, 64], 4, [36], 25]
+
+
+def test_one_worker_stops_a_round_at_its_decision() -> None:
+    # The sequential version: each round in job order, stopping at the first square above the
+    # limit (search a: 4 5 6 | 7 8; search b: 5 6).
+    CALLS.clear()
+    executor.run_jobs(_counted_square, _items(), workers=1, progress=False)
+    assert sorted(CALLS) == sorted([4, 5, 6, 7, 8, 5, 6, 2, 5])
+
+
+def test_a_failing_round_job_fails_its_search_only() -> None:
+    from functools import partial
+
+    items = [executor.Search(partial(_search, 1, 100), label="c"), executor.Job((4,), seed=4)]
+    for workers in (1, 2):
+        batch = executor.run_jobs(_square_or_fail, items, workers=workers, progress=False)
+        failure, sixteen = batch.results
+        assert sixteen == 16
+        assert isinstance(failure, executor.JobFailure) and failure.index == 0
+        assert (failure.seed, failure.replay) == (3, "square 3") and "c" in failure.label
+
+
 # ------------------------------------------------------------------------------- the scripts
 
 

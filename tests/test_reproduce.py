@@ -175,6 +175,22 @@ def test_speed_search_uses_the_shield_parameters(monkeypatch) -> None:
     assert seen and all(p == {"gamma": 2.5} for p in seen)
 
 
+def test_speed_search_rounds_give_the_sequential_limit() -> None:
+    # The executor's search (one round per probed speed, the seeds side by side) finds what
+    # the sequential speed_limit finds.
+    from functools import partial
+
+    from training import executor
+
+    kw = {"high": 0.6, "tolerance": 0.1, "grid": 0.2, "max_steps": 40}
+    limit = rp.speed_limit("cbf", [0, 1], False, **kw)
+    search = executor.Search(partial(rp.speed_search, "cbf", [0, 1], False, **kw))
+    for workers in (1, 2):
+        batch = executor.run_jobs(rp.run_job, [search], workers=workers, progress=False)
+        ((found, seconds),) = batch.results
+        assert found == limit and seconds > 0.0
+
+
 @pytest.mark.parametrize(("value", "message"), [("gama=3", "gama"), ("gamma=-3", "gamma")])
 def test_bad_shield_param_fails_before_any_run(value: str, message: str, tmp_path) -> None:
     with pytest.raises(SystemExit, match=f"--shield-param: .*{message}"):

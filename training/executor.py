@@ -16,6 +16,15 @@ replays it alone. Ctrl-C stops the workers at once; the :class:`Batch` returned 
 ``interrupted`` and holds every result that had finished, so the caller writes them before it
 exits.
 
+A batch may also hold :class:`Search` items: adaptive jobs (a speed search, say) that run in
+this process as a sequence of rounds, each round a list of :class:`Job` s for the same ``fn``,
+decided from its results (possibly before all of them are in: the round's remaining jobs are
+then dropped, or their results ignored if they had started). Round jobs go before the plain
+jobs, so a search's sequential chain does not wait behind the batch, and the plain jobs fill the
+workers meanwhile. With one worker the jobs run in queue order (each search's round in its job
+order, stopping at the round's decision), so a search does exactly the work its sequential
+version does.
+
 ``fn`` must be importable by name (a module-level function), as must its arguments' types.
 """
 
@@ -25,8 +34,9 @@ import multiprocessing
 import os
 import signal
 import traceback
-from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from collections import deque
+from collections.abc import Callable, Generator, Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -36,6 +46,8 @@ __all__ = [
     "Batch",
     "Job",
     "JobFailure",
+    "Round",
+    "Search",
     "add_executor_arguments",
     "check_workers",
     "connect_ray",
@@ -70,6 +82,35 @@ class Job:
     args: tuple[Any, ...]
     seed: int | None = None
     replay: str = ""
+    label: str = ""
+
+
+@dataclass
+class Round:
+    """One round of a :class:`Search`: its jobs and the rule that decides it.
+
+    Attributes:
+        jobs: The round's jobs (at least one).
+        verdict: ``verdict(results) -> (decided, value)``, called as results arrive;
+            ``results[k]`` is job ``k``'s result, or None while it has not finished. ``value``
+            (once decided) is sent into the search's generator.
+    """
+
+    jobs: list[Job]
+    verdict: Callable[[list[Any]], tuple[bool, Any]]
+
+
+@dataclass(frozen=True)
+class Search:
+    """An adaptive item of a batch, run in the calling process.
+
+    Attributes:
+        start: A zero-argument callable returning a generator that yields :class:`Round` s,
+            receives each round's decided value, and returns the search's result.
+        label: A short description for failure reports.
+    """
+
+    start: Callable[[], Generator[Round, Any, Any]]
     label: str = ""
 
 
@@ -143,52 +184,232 @@ def resolve_ray_address(ray_address: str | None) -> str | None:
 
 def iter_jobs(
     fn: Callable[..., Any],
-    jobs: Sequence[Job],
+    jobs: Sequence[Job | Search],
     *,
     workers: int | None = None,
     ray_address: str | None = None,
 ) -> Iterator[tuple[int, Any]]:
-    """``(index, result or JobFailure)`` as jobs finish (in order with one local worker)."""
+    """``(index, result or JobFailure)`` as items finish (in order with one local worker and
+    no searches)."""
     address = resolve_ray_address(ray_address)
+    searches = any(isinstance(j, Search) for j in jobs)
     if address is not None:
-        yield from _iter_ray(fn, jobs, address)
-        return
-    n = default_workers() if workers is None else int(workers)
-    if n < 1:
-        raise ValueError(f"workers must be >= 1, got {workers!r}")
-    if n == 1 or len(jobs) <= 1:
-        for index, job in enumerate(jobs):
-            try:
-                yield index, fn(*job.args)
-            except Exception as err:
-                yield index, _failure(index, job, err)
-        return
-    yield from _iter_pool(fn, jobs, min(n, len(jobs)))
-
-
-def _iter_pool(fn: Callable[..., Any], jobs: Sequence[Job], n: int) -> Iterator[tuple[int, Any]]:
-    pool = ProcessPoolExecutor(
-        max_workers=n,
-        mp_context=multiprocessing.get_context("spawn"),
-        initializer=_ignore_sigint,
-    )
+        backend: _Backend = _RayBackend(fn, address)
+    else:
+        n = default_workers() if workers is None else int(workers)
+        if n < 1:
+            raise ValueError(f"workers must be >= 1, got {workers!r}")
+        if n == 1 or (len(jobs) <= 1 and not searches):
+            backend = _SerialBackend(fn)
+        else:
+            backend = _PoolBackend(fn, n if searches else min(n, len(jobs)))
     try:
-        futures = {pool.submit(fn, *job.args): i for i, job in enumerate(jobs)}
-        for future in as_completed(futures):
-            index = futures[future]
-            try:
-                result = future.result()
-            except Exception as err:  # the job raised, or its worker died (BrokenProcessPool)
-                result = _failure(index, jobs[index], err)
-            yield index, result
+        yield from _schedule(jobs, backend)
     except BaseException:  # Ctrl-C, a crash, or the consumer closing the generator
+        backend.close(cancel=True)
+        raise
+    backend.close(cancel=False)
+
+
+# ------------------------------------------------------------------------------- backends
+
+
+class _Backend:
+    """Where jobs run: ``submit`` starts one under a key, ``next_done`` blocks for a finished
+    one; ``capacity`` is how many the scheduler keeps in flight."""
+
+    capacity = 1
+
+    def submit(self, key: Any, job: Job) -> None:
+        raise NotImplementedError
+
+    def next_done(self) -> tuple[Any, Any]:
+        raise NotImplementedError
+
+    def close(self, cancel: bool) -> None:
+        """Release the workers (``cancel``: stop what runs at once)."""
+
+
+class _SerialBackend(_Backend):
+    """This process: a submitted job runs when its result is asked for, in submission order."""
+
+    def __init__(self, fn: Callable[..., Any]) -> None:
+        self.fn = fn
+        self.queue: deque[tuple[Any, Job]] = deque()
+
+    def submit(self, key: Any, job: Job) -> None:
+        self.queue.append((key, job))
+
+    def next_done(self) -> tuple[Any, Any]:
+        key, job = self.queue.popleft()
+        try:
+            return key, self.fn(*job.args)
+        except Exception as err:
+            return key, err
+
+
+class _PoolBackend(_Backend):
+    """A pool of 'spawn' processes; two jobs per worker in flight so none idles between jobs."""
+
+    def __init__(self, fn: Callable[..., Any], n: int) -> None:
+        self.fn = fn
+        self.capacity = 2 * n
+        self.pool = ProcessPoolExecutor(
+            max_workers=n,
+            mp_context=multiprocessing.get_context("spawn"),
+            initializer=_ignore_sigint,
+        )
+        self.futures: dict[Any, Any] = {}
+
+    def submit(self, key: Any, job: Job) -> None:
+        self.futures[self.pool.submit(self.fn, *job.args)] = key
+
+    def next_done(self) -> tuple[Any, Any]:
+        done, _ = wait(self.futures, return_when=FIRST_COMPLETED)
+        future = min(done, key=lambda f: self.futures[f])
+        key = self.futures.pop(future)
+        try:
+            return key, future.result()
+        except Exception as err:  # the job raised, or its worker died (BrokenProcessPool)
+            return key, err
+
+    def close(self, cancel: bool) -> None:
+        if not cancel:
+            self.pool.shutdown(wait=True)
+            return
         # Stop at once: the workers (started here) would otherwise finish their jobs.
-        started = list((getattr(pool, "_processes", None) or {}).values())
-        pool.shutdown(wait=False, cancel_futures=True)
+        started = list((getattr(self.pool, "_processes", None) or {}).values())
+        self.pool.shutdown(wait=False, cancel_futures=True)
         for process in started:
             process.terminate()
-        raise
-    pool.shutdown(wait=True)
+
+
+class _RayBackend(_Backend):
+    """Ray tasks on the cluster at ``address``; as many in flight as the cluster has CPUs."""
+
+    def __init__(self, fn: Callable[..., Any], address: str) -> None:
+        self.ray = connect_ray(address)
+        self.task = self.ray.remote(num_cpus=1, max_retries=0)(_ray_call)
+        self.fn_ref = self.ray.put(fn)
+        cpus = int(self.ray.cluster_resources().get("CPU", 1))
+        self.capacity = max(2, 2 * cpus)
+        self.refs: dict[Any, Any] = {}
+
+    def submit(self, key: Any, job: Job) -> None:
+        self.refs[self.task.remote(self.fn_ref, job.args)] = key
+
+    def next_done(self) -> tuple[Any, Any]:
+        ready, _ = self.ray.wait(list(self.refs), num_returns=1)
+        ref = ready[0]
+        key = self.refs.pop(ref)
+        try:
+            return key, self.ray.get(ref)
+        except Exception as err:  # RayTaskError wraps the job's exception
+            return key, getattr(err, "cause", None) or err
+
+    def close(self, cancel: bool) -> None:
+        if cancel:
+            for ref in self.refs:
+                self.ray.cancel(ref, force=True)
+
+
+# ------------------------------------------------------------------------------ scheduler
+
+
+@dataclass
+class _Running:
+    """A search's state: its generator and its current round."""
+
+    generator: Generator[Round, Any, Any]
+    round: Round
+    number: int = 0
+    results: list[Any] = field(default_factory=list)
+
+
+def _schedule(items: Sequence[Job | Search], backend: _Backend) -> Iterator[tuple[int, Any]]:
+    """Run ``items`` on ``backend``: searches' round jobs first, plain jobs after them."""
+    plain: deque[tuple[Any, Job]] = deque()
+    rounds: deque[tuple[Any, Job]] = deque()
+    running: dict[int, _Running] = {}
+    finished: list[tuple[int, Any]] = []
+
+    def advance(index: int, value: Any, first: bool = False) -> None:
+        """Send ``value`` into search ``index``; queue its next round or record its end."""
+        item = items[index]
+        try:
+            if first:
+                assert isinstance(item, Search)
+                gen = item.start()
+                nxt = next(gen)
+                state = _Running(gen, nxt)
+                running[index] = state
+            else:
+                state = running[index]
+                nxt = state.generator.send(value)
+                state.round, state.number = nxt, state.number + 1
+        except StopIteration as stop:
+            running.pop(index, None)
+            finished.append((index, stop.value))
+            return
+        except Exception as err:
+            running.pop(index, None)
+            finished.append((index, _failure(index, Job((), label=items[index].label), err)))
+            return
+        if not state.round.jobs:
+            raise ValueError(f"search {index} yielded a round without jobs")
+        state.results = [None] * len(state.round.jobs)
+        for k, job in enumerate(state.round.jobs):
+            rounds.append(((index, state.number, k), job))
+
+    for index, item in enumerate(items):
+        if isinstance(item, Search):
+            advance(index, None, first=True)
+        else:
+            plain.append(((index, -1, 0), item))
+    in_flight = 0
+    while True:
+        yield from finished
+        finished.clear()
+        while in_flight < backend.capacity and (rounds or plain):
+            key, job = (rounds or plain).popleft()
+            backend.submit(key, job)
+            in_flight += 1
+        if in_flight == 0:
+            return
+        (index, number, k), result = backend.next_done()
+        in_flight -= 1
+        if number < 0:  # a plain job
+            job = items[index]
+            assert isinstance(job, Job)
+            if isinstance(result, Exception):
+                result = _failure(index, job, result)
+            finished.append((index, result))
+            continue
+        state = running.get(index)
+        if state is None or state.number != number:
+            continue  # its round was decided while this job ran
+        if isinstance(result, Exception):
+            job = state.round.jobs[k]
+            search = items[index]
+            label = f"{search.label}: {job.label}" if job.label else search.label
+            running.pop(index)
+            _drop(rounds, index)
+            state.generator.close()
+            failure = Job(job.args, seed=job.seed, replay=job.replay, label=label)
+            finished.append((index, _failure(index, failure, result)))
+            continue
+        state.results[k] = result
+        decided, value = state.round.verdict(state.results)
+        if decided:
+            _drop(rounds, index)
+            advance(index, value)
+
+
+def _drop(queue: deque[tuple[Any, Job]], index: int) -> None:
+    """Remove the queued round jobs of search ``index``."""
+    kept = [(key, job) for key, job in queue if key[0] != index]
+    queue.clear()
+    queue.extend(kept)
 
 
 def _ray_call(fn: Callable[..., Any], args: tuple[Any, ...]) -> Any:
@@ -219,34 +440,9 @@ def connect_ray(address: str) -> Any:
     return ray
 
 
-def _iter_ray(
-    fn: Callable[..., Any], jobs: Sequence[Job], address: str
-) -> Iterator[tuple[int, Any]]:
-    ray = connect_ray(address)
-    task = ray.remote(num_cpus=1, max_retries=0)(_ray_call)
-    fn_ref = ray.put(fn)
-    refs = {task.remote(fn_ref, job.args): i for i, job in enumerate(jobs)}
-    pending = list(refs)
-    try:
-        while pending:
-            ready, pending = ray.wait(pending, num_returns=1)
-            for ref in ready:
-                index = refs[ref]
-                try:
-                    result = ray.get(ref)
-                except Exception as err:  # RayTaskError wraps the job's exception
-                    cause = getattr(err, "cause", None)
-                    result = _failure(index, jobs[index], cause or err)
-                yield index, result
-    except BaseException:
-        for ref in pending:
-            ray.cancel(ref, force=True)
-        raise
-
-
 def run_jobs(
     fn: Callable[..., Any],
-    jobs: Sequence[Job],
+    jobs: Sequence[Job | Search],
     *,
     workers: int | None = None,
     ray_address: str | None = None,
@@ -259,7 +455,8 @@ def run_jobs(
 
     Args:
         fn: A module-level function; job ``k`` runs ``fn(*jobs[k].args)``.
-        jobs: The jobs.
+        jobs: The jobs (and :class:`Search` items, whose results are their generators'
+            return values).
         workers: Local processes (default :func:`default_workers`; 1: this process).
         ray_address: A Ray cluster's address (default ``$RAY_ADDRESS``; none: local).
         desc: The progress bar's label.

@@ -41,8 +41,9 @@ import json
 import math
 import shlex
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Generator, Mapping, Sequence
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -226,6 +227,46 @@ def reached(e: Episode) -> bool:
 # -------------------------------------------------------------------------------------- tables
 
 
+def speed_probes(
+    high: float, tolerance: float, step: float = 0.2
+) -> Generator[float, bool, tuple[float, bool, list[tuple[float, bool]]]]:
+    """The search of :func:`max_safe_speed` as a generator: it yields each speed to probe,
+    is sent whether that speed was safe, and returns ``(speed, saturated, probes)``.
+
+    Raises:
+        ValueError: (at the first ``next``) when ``high``, ``tolerance`` or ``step`` is not a
+            positive number.
+    """
+    for name, value in (("high", high), ("tolerance", tolerance), ("step", step)):
+        if not (math.isfinite(value) and value > 0.0):
+            raise ValueError(f"{name} must be > 0, got {value!r}")
+    probes: list[tuple[float, bool]] = []
+
+    def probe(v: float) -> Generator[float, bool, bool]:
+        ok = bool((yield v))
+        probes.append((v, ok))
+        return ok
+
+    lo = 0.0
+    grid = [min(high, step * i) for i in range(1, math.ceil(high / step - 1e-9) + 1)]
+    for v in grid:
+        if not (yield from probe(v)):
+            hi = v
+            break
+        lo = v
+    else:
+        return high, True, probes
+    if lo == 0.0 and not (yield from probe(0.0)):
+        return 0.0, False, probes
+    while hi - lo > tolerance:
+        mid = 0.5 * (lo + hi)
+        if (yield from probe(mid)):
+            lo = mid
+        else:
+            hi = mid
+    return lo, False, probes
+
+
 def max_safe_speed(
     safe: Callable[[float], bool], high: float, tolerance: float, step: float = 0.2
 ) -> tuple[float, bool, list[tuple[float, bool]]]:
@@ -242,34 +283,13 @@ def max_safe_speed(
     Raises:
         ValueError: when ``high``, ``tolerance`` or ``step`` is not a positive number.
     """
-    for name, value in (("high", high), ("tolerance", tolerance), ("step", step)):
-        if not (math.isfinite(value) and value > 0.0):
-            raise ValueError(f"{name} must be > 0, got {value!r}")
-    probes: list[tuple[float, bool]] = []
-
-    def probe(v: float) -> bool:
-        ok = bool(safe(v))
-        probes.append((v, ok))
-        return ok
-
-    lo = 0.0
-    grid = [min(high, step * i) for i in range(1, math.ceil(high / step - 1e-9) + 1)]
-    for v in grid:
-        if not probe(v):
-            hi = v
-            break
-        lo = v
-    else:
-        return high, True, probes
-    if lo == 0.0 and not probe(0.0):
-        return 0.0, False, probes
-    while hi - lo > tolerance:
-        mid = 0.5 * (lo + hi)
-        if probe(mid):
-            lo = mid
-        else:
-            hi = mid
-    return lo, False, probes
+    search = speed_probes(high, tolerance, step)
+    try:
+        v = next(search)
+        while True:
+            v = search.send(bool(safe(v)))
+    except StopIteration as stop:
+        return stop.value
 
 
 def _frequency(runs: Sequence[Episode]) -> float:
@@ -313,6 +333,59 @@ def speed_limit(
     return max_safe_speed(safe, high, tolerance, grid)
 
 
+def _no_collision(results: list[Any]) -> tuple[bool, Any]:
+    """A speed-search round's verdict: unsafe as soon as one episode collided, safe when all
+    finished without; the value is ``(safe, seconds of the finished episodes)``."""
+    done = [r for r in results if r is not None]
+    seconds = sum(t for _, t in done)
+    if any(e.collided for e, _ in done):
+        return True, (False, seconds)
+    if len(done) == len(results):
+        return True, (True, seconds)
+    return False, None
+
+
+def speed_search(
+    method: str,
+    seeds: Sequence[int],
+    latency: bool,
+    *,
+    high: float,
+    tolerance: float,
+    grid: float,
+    max_steps: int | None = None,
+    shield_params: Mapping[str, Any] | None = None,
+    nominal: str = "goal",
+) -> Generator[executor.Round, Any, tuple[tuple[float, bool, list[tuple[float, bool]]], float]]:
+    """:func:`speed_limit` as an :class:`training.executor.Search`: one round per probed speed,
+    one episode job per seed, decided at the first collision (the workers run a round's seeds
+    side by side). Returns ``(speed_limit's result, seconds of the episodes it ran)``."""
+    probes = speed_probes(high, tolerance, grid)
+    seconds = 0.0
+    try:
+        v = next(probes)
+        while True:
+            jobs = []
+            for s in seeds:
+                kw = {
+                    "method": method,
+                    "env_id": ENV_A,
+                    "seed": s,
+                    "latency": latency,
+                    "obstacle_speed": v,
+                    "max_steps": max_steps,
+                    "shield_params": shield_params,
+                    "nominal": nominal,
+                }
+                replay = _replay("episode", kw)
+                jobs.append(executor.Job(("episode", kw), seed=s, replay=replay, label=f"{v} m/s"))
+            safe, t = yield executor.Round(jobs, _no_collision)
+            seconds += t
+            v = probes.send(safe)
+    except StopIteration as stop:
+        return stop.value, seconds
+
+
 def run_job(kind: str, kwargs: Mapping[str, Any]) -> tuple[Any, float]:
     """One job of the reproduction (``"episode"``: :func:`run_episode`, ``"speed"``:
     :func:`speed_limit`) and its wall time; a job of :func:`training.executor.run_jobs`."""
@@ -336,17 +409,22 @@ class _Planned:
     method: str
     latency: bool
     what: str  # "metrics" (an episode of the table) or "speed" (Table I's speed search)
-    job: executor.Job
+    job: executor.Job | executor.Search
 
 
 def plan_jobs(args: argparse.Namespace, modes: Sequence[bool]) -> list[_Planned]:
-    """Every job of the tables ``args`` asks for, the long ones first (they bound the wall
-    time of a pool): the speed searches, then the episodes."""
+    """Every job of the tables ``args`` asks for: Table I's speed searches (adaptive
+    :class:`training.executor.Search` items, whose episodes the executor runs before the
+    others), then the episodes, MPC's first."""
     planned: list[_Planned] = []
 
     def add(table: str, m: str, lat: bool, what: str, kind: str, at: Any, **kw: Any) -> None:
         label = f"Table {table} {METHODS[m]} latency {'on' if lat else 'off'} {what}"
-        job = executor.Job((kind, kw), seed=at, replay=_replay(kind, kw), label=label)
+        job: executor.Job | executor.Search
+        if kind == "speed":
+            job = executor.Search(partial(speed_search, **kw), label=label)
+        else:
+            job = executor.Job((kind, kw), seed=at, replay=_replay(kind, kw), label=label)
         planned.append(_Planned(table, m, lat, what, job))
 
     common = {
@@ -376,7 +454,11 @@ def plan_jobs(args: argparse.Namespace, modes: Sequence[bool]) -> list[_Planned]
                 for i in range(n):
                     add("II", m, lat, "metrics", "episode", i, method=m, env_id=ENV_B, seed=i,
                         latency=lat, trace=i == 0, **common)  # fmt: skip
-    return planned
+    # The slowest episodes first (MPC's, then scenario B's), so that the last jobs to finish
+    # on a pool are short ones; the order of the results does not depend on it.
+    return sorted(
+        planned, key=lambda p: (p.what != "speed", not p.method.startswith("mpc"), p.table != "II")
+    )
 
 
 def _of(
