@@ -26,7 +26,7 @@ help:
 	@echo "make test   - set up everything, then run every test (cargo + pytest)"
 	@echo "make lint   - cargo fmt --check, clippy, ruff"
 	@echo "make bench  - criterion benchmarks of the Rust core"
-	@echo "make paper  - rebuild the paper's Tables I and II (reports/paper/, about 45 min on one core)"
+	@echo "make paper  - rebuild the paper's Tables I and II (reports/paper/, about 20 min on 2 cores)"
 
 $(PY):
 	python3 -m venv $(VENV)
