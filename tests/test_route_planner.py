@@ -300,7 +300,12 @@ def test_reproduce_paper_takes_the_route_planner_as_every_methods_nominal():
     # The nominal travels with every job (worker processes and Ray tasks see it).
     args.workers, args.shield_params = 1, None
     jobs = rp.plan_jobs(args, [False])
-    assert jobs and all(p.job.args[1]["nominal"] == "route" for p in jobs)
+
+    def nominal(job):  # a speed search's episodes get its keyword arguments
+        return job.start.keywords["nominal"] if hasattr(job, "start") else job.args[1]["nominal"]
+
+    assert jobs and all(nominal(p.job) == "route" for p in jobs)
+    assert any(hasattr(p.job, "start") for p in jobs)
     env = gym.make(CLUTTER)
     env.reset(seed=0)
     for method in ("apf", "mpc2", "rdcbf"):
