@@ -74,15 +74,14 @@ def _counted_square(x: int) -> int:
 
 
 def _first_above(limit: int):
-    """A verdict: decided at the first square above ``limit`` (its value), or when all are in
-    (None)."""
+    """A verdict: True as soon as one square is above ``limit``, False when all are in without;
+    like a speed-search round, its value does not depend on the order the jobs finish in."""
 
     def verdict(results):
         done = [r for r in results if r is not None]
-        above = [r for r in done if r > limit]
-        if above:
-            return True, above[0]
-        return len(done) == len(results), None
+        if any(r > limit for r in done):
+            return True, True
+        return len(done) == len(results), False
 
     return verdict
 
@@ -96,7 +95,7 @@ def _search(start: int, stop_at: int):
         jobs = [executor.Job((x + k,), seed=x + k, replay=f"square {x + k}") for k in range(3)]
         value = yield executor.Round(jobs, _first_above(stop_at))
         values.append(value)
-        if value is not None:
+        if value:
             return values
         x += 3
 
@@ -115,7 +114,7 @@ def _items():
 @pytest.mark.parametrize("workers", [1, 2])
 def test_searches_run_their_rounds_and_return_their_value(workers: int) -> None:
     batch = executor.run_jobs(_counted_square, _items(), workers=workers, progress=False)
-    assert batch.results == [[None, 64], 4, [36], 25]
+    assert batch.results == [[False, True], 4, [True], 25]
 
 
 def test_one_worker_stops_a_round_at_its_decision() -> None:
