@@ -312,25 +312,33 @@ def speed_limit(
     nominal: str = "goal",
 ) -> tuple[float, bool, list[tuple[float, bool]]]:
     """:func:`max_safe_speed` of ``method`` on scenario A: a speed is safe when no seed
-    collides (the same filter parameters as the metrics at 0.4 m/s)."""
-
-    def safe(v: float) -> bool:
-        for s in seeds:
-            r = run_episode(
-                method,
-                ENV_A,
-                s,
-                latency=latency,
-                obstacle_speed=v,
-                max_steps=max_steps,
-                shield_params=shield_params,
-                nominal=nominal,
-            )
-            if r.collided:
-                return False
-        return True
-
-    return max_safe_speed(safe, high, tolerance, grid)
+    collides (the same filter parameters as the metrics at 0.4 m/s). This process runs
+    :func:`speed_search`'s rounds, each in seed order up to its first collision; an episode's
+    error propagates."""
+    search = speed_search(
+        method,
+        seeds,
+        latency,
+        high=high,
+        tolerance=tolerance,
+        grid=grid,
+        max_steps=max_steps,
+        shield_params=shield_params,
+        nominal=nominal,
+    )
+    try:
+        round_ = next(search)
+        while True:
+            results: list[Any] = [None] * len(round_.jobs)
+            decided, value = round_.verdict(results)  # decided already without seeds
+            for k, job in enumerate(round_.jobs):
+                if decided:
+                    break
+                results[k] = run_job(*job.args)
+                decided, value = round_.verdict(results)
+            round_ = search.send(value)
+    except StopIteration as stop:
+        return stop.value[0]
 
 
 def _no_collision(results: list[Any]) -> tuple[bool, Any]:
