@@ -34,6 +34,7 @@ import multiprocessing
 import os
 import signal
 import traceback
+from abc import ABC, abstractmethod
 from collections import deque
 from collections.abc import Callable, Generator, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -214,18 +215,21 @@ def iter_jobs(
 # ------------------------------------------------------------------------------- backends
 
 
-class _Backend:
+class _Backend(ABC):
     """Where jobs run: ``submit`` starts one under a key, ``next_done`` blocks for a finished
     one; ``capacity`` is how many the scheduler keeps in flight."""
 
     capacity = 1
 
+    @abstractmethod
     def submit(self, key: Any, job: Job) -> None:
-        raise NotImplementedError
+        """Start ``job`` (or queue it) under ``key``."""
 
+    @abstractmethod
     def next_done(self) -> tuple[Any, Any]:
-        raise NotImplementedError
+        """``(key, result or the exception it raised)`` of a finished job."""
 
+    @abstractmethod
     def close(self, cancel: bool) -> None:
         """Release the workers (``cancel``: stop what runs at once)."""
 
@@ -246,6 +250,9 @@ class _SerialBackend(_Backend):
             return key, self.fn(*job.args)
         except Exception as err:
             return key, err
+
+    def close(self, cancel: bool) -> None:
+        self.queue.clear()  # nothing runs between calls: the queued jobs are all there is
 
 
 class _PoolBackend(_Backend):

@@ -282,11 +282,11 @@ fn bench_log<M: Measurement>(c: &mut Criterion<M>, log: &shield_log::ShieldLog) 
     group.bench_function("step", |b| {
         b.iter(|| {
             k = (k + 1) % order.len();
-            let (_, s) = order[k];
+            let (e, s) = order[k];
             if s == 0 {
                 f.reset();
             }
-            let st = &log.episodes[order[k].0].steps[s];
+            let st = &log.episodes[e].steps[s];
             black_box(
                 f.step(black_box(&st.q), &st.qdot, &st.u_nom, &moved[k], st.dt)
                     .expect("step"),
