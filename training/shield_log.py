@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import subprocess
 import sys
@@ -35,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from training.common import APPROACH_ID, CLUTTER_ID, make_env
+from training.rollout import finite_or_null
 
 __all__ = ["FORMAT", "criterion_median_us", "main", "record_log"]
 
@@ -46,24 +46,9 @@ REPO = Path(__file__).resolve().parent.parent
 BENCH_ID = "env_log/update_step"
 
 
-def _plain(x: Any) -> Any:
-    """Numpy values as JSON lists and numbers; infinite bounds as ``null``."""
-    if isinstance(x, np.ndarray):
-        return _plain(x.tolist())
-    if isinstance(x, (list, tuple)):
-        return [_plain(v) for v in x]
-    if isinstance(x, dict):
-        return {k: _plain(v) for k, v in x.items()}
-    if isinstance(x, (float, np.floating)):
-        return float(x) if math.isfinite(x) else None
-    if isinstance(x, np.integer):
-        return int(x)
-    return x
-
-
 def _obstacle(o: Any) -> dict[str, Any]:
     """One native ``Obstacle`` as its constructor's arguments (``kind`` + ``args``)."""
-    return {"kind": o.kind, "args": _plain(list(o.__reduce__()[1]))}
+    return {"kind": o.kind, "args": finite_or_null(list(o.__reduce__()[1]))}
 
 
 def _config(native: Any) -> dict[str, Any]:
@@ -71,13 +56,13 @@ def _config(native: Any) -> dict[str, Any]:
     model, lo, hi, params, position, workspace, pairs = native.__reduce__()[1]
     bodies, capsules = model.__reduce__()[1]
     return {
-        "model": {"bodies": _plain(bodies), "capsules": _plain(capsules)},
-        "velocity_lo": _plain(lo),
-        "velocity_hi": _plain(hi),
-        "position_limits": _plain(position),
-        "workspace": _plain(workspace),
-        "self_pairs": _plain(pairs),
-        "params": _plain(params.to_dict()),
+        "model": {"bodies": finite_or_null(bodies), "capsules": finite_or_null(capsules)},
+        "velocity_lo": finite_or_null(lo),
+        "velocity_hi": finite_or_null(hi),
+        "position_limits": finite_or_null(position),
+        "workspace": finite_or_null(workspace),
+        "self_pairs": finite_or_null(pairs),
+        "params": finite_or_null(params.to_dict()),
     }
 
 
@@ -107,13 +92,13 @@ class _Recorder:
         self._moved = None
         self.episodes[-1]["steps"].append(
             {
-                "q": _plain(np.asarray(q)),
-                "qdot": _plain(np.asarray(qdot)),
-                "u_nom": _plain(np.asarray(u_nom)),
+                "q": finite_or_null(np.asarray(q)),
+                "qdot": finite_or_null(np.asarray(qdot)),
+                "u_nom": finite_or_null(np.asarray(u_nom)),
                 "dt": float(dt),
-                "positions": _plain(positions),
-                "velocities": _plain(velocities),
-                "u_safe": _plain(np.asarray(u)),
+                "positions": finite_or_null(positions),
+                "velocities": finite_or_null(velocities),
+                "u_safe": finite_or_null(np.asarray(u)),
             }
         )
         self.u_safe.append(np.asarray(u).copy())
