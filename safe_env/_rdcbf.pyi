@@ -87,6 +87,7 @@ class FilterParams:
     backup_horizon: float
     backup_margin: float
     backup_buffer: float
+    backup_turn: float
     feasibility: str
     self_collision: bool
     floor: bool

@@ -35,6 +35,14 @@ def test_the_default_is_the_backup_shield_and_none_is_documented():
         make_params("rdcbf", {"feasibility": "sometimes"})
 
 
+def test_backup_turn_is_a_share_of_the_measured_speed(env):
+    assert 0.0 < _rdcbf.FilterParams().backup_turn < 1.0
+    make_filter(env.robot_description, make_params("rdcbf", {"backup_turn": 1.0}))
+    for bad in (-0.1, 1.5, float("nan")):
+        with pytest.raises(safe_env.InvalidInputError, match=r"backup_turn.*\[0, 1\]"):
+            make_filter(env.robot_description, make_params("rdcbf", {"backup_turn": bad}))
+
+
 def test_far_obstacles_leave_both_filters_alike(env):
     default, paper = _filters(env)
     q, qdot = env.robot_state()

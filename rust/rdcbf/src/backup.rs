@@ -128,6 +128,12 @@ pub struct CheckSetup<'a> {
     pub static_margin: Real,
     /// The backup's feedback gain `K` (1/s): the capsules' drift saturates at `drift / K`.
     pub tube_gain: Real,
+    /// How much of its measured speed an obstacle may turn with (0 to 1): it is predicted at
+    /// `p + (1 - turn) v_hat t`, within `(eps_v + turn |v_hat|) t` of there. At 0 that is the
+    /// constant-velocity prediction; at 1 every motion at a speed up to `|v_hat| + eps_v` in
+    /// any direction (an obstacle that turns, reverses or oscillates). Every value contains
+    /// the constant-velocity prediction's set.
+    pub turn: Real,
     /// The base position at `t0` and the box `[x_min, x_max, y_min, y_max]` it must stay in.
     pub workspace: Option<(Point3, [Real; 4])>,
 }
@@ -166,7 +172,9 @@ impl CheckSetup<'_> {
         }
         for (obs, &eps_v) in self.obstacles.iter().zip(self.eps_v) {
             let (centre, bound) = obs.bounding_sphere();
-            let rel_speed = (obs.velocity - v_b).norm();
+            let velocity = obs.velocity * (1.0 - self.turn);
+            let eps_v = eps_v + self.turn * obs.velocity.norm();
+            let rel_speed = (velocity - v_b).norm();
             let (tolerance, margin) = if obs.velocity.norm() > STATIC_SPEED {
                 (self.tolerance + self.moving_buffer, self.margin)
             } else {
@@ -184,7 +192,7 @@ impl CheckSetup<'_> {
                     break;
                 }
                 // Whole-horizon cull on the bounding spheres at t0.
-                let off0 = obs.velocity * self.t0;
+                let off0 = velocity * self.t0;
                 let sphere_gap = (cap.centre - centre - off0).norm() - cap.reach - bound - sphere_r;
                 let growth0 = eps_v * self.t0 + self.tube(cap.drift, self.t0);
                 if sphere_gap - growth0 - rate * (end - self.t0) >= tolerance {
@@ -195,7 +203,7 @@ impl CheckSetup<'_> {
                     obs,
                     (clear_r, tolerance),
                     (centre, bound + sphere_r),
-                    v_b,
+                    (&velocity, v_b),
                     eps_v,
                     rate,
                     end,
@@ -222,7 +230,7 @@ impl CheckSetup<'_> {
         obs: &Obstacle,
         (clear_r, tolerance): (Real, Real),
         (centre, bound): (Point3, Real),
-        v_b: &Vector3,
+        (velocity, v_b): (&Vector3, &Vector3),
         eps_v: Real,
         rate: Real,
         end: Real,
@@ -230,7 +238,7 @@ impl CheckSetup<'_> {
         let mut t = self.t0;
         let mut c_min = Real::INFINITY;
         for _ in 0..MAX_ADVANCE_STEPS {
-            let offset = obs.velocity * t - v_b * (t - self.t0);
+            let offset = velocity * t - v_b * (t - self.t0);
             // The bounding spheres first: a lower bound on the clearance, cheap.
             let sphere = (cap.centre - centre - offset).norm() - cap.reach - bound;
             let growth = eps_v * t + self.tube(cap.drift, t);
@@ -337,8 +345,99 @@ mod tests {
             static_buffer: 0.0,
             static_margin: 0.0,
             tube_gain: 0.0,
+            turn: 0.0,
             workspace: None,
         }
+    }
+
+    /// The smallest clearance, at densely sampled times, to an obstacle that follows its
+    /// measured velocity until `turn_at` (s) and `after` from then on (no uncertainty growth:
+    /// this is one realised motion, not the bound).
+    fn sampled_min_turning(
+        s: &CheckSetup<'_>,
+        v_b: &Vector3,
+        obs: &Obstacle,
+        (turn_at, after): (Real, Vector3),
+    ) -> Real {
+        let mut best = Real::INFINITY;
+        for k in 0..=4_000 {
+            let t = s.t0 + (s.horizon - s.t0) * k as Real / 4_000.0;
+            let moved = obs.velocity * t.min(turn_at) + after * (t - turn_at).max(0.0);
+            let off = moved - v_b * (t - s.t0);
+            for cap in s.capsules {
+                let r = obs.closest_to_segment(&cap.a0, &cap.a1, &off);
+                let c = r.d2.sqrt()
+                    - cap.radius
+                    - obs.radius()
+                    - obs.safe_distance
+                    - s.margin
+                    - s.tube(cap.drift, t);
+                best = best.min(c);
+            }
+        }
+        best
+    }
+
+    /// Random scenes of one obstacle and one escape, each checked with `turn`; for every
+    /// verified one, 8 motions that turn once (at a random time, into a random direction, at
+    /// most at the measured speed plus `eps_v`). Returns (verified, touched by a turning motion).
+    fn turning_scenes(turn: Real) -> (usize, usize) {
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as Real / (1u64 << 53) as Real
+        };
+        let (mut verified, mut touched) = (0, 0);
+        for _ in 0..300 {
+            let caps = [CapsuleSnapshot::new(
+                Point3::new(0.0, 0.0, 0.1),
+                Point3::new(0.2, 0.1, 1.0),
+                0.2,
+                0.2 * next(),
+            )];
+            let p = Point3::new(3.0 * next() - 1.5, 3.0 * next() - 1.5, 0.5);
+            let v = Vector3::new(2.0 * next() - 1.0, 2.0 * next() - 1.0, 0.0) * 0.9;
+            let obs = [Obstacle::sphere(p, 0.1 + 0.2 * next(), v).unwrap()];
+            let eps = [0.1 * next()];
+            let s = CheckSetup {
+                turn,
+                tube_gain: if next() < 0.5 { 0.0 } else { 10.0 },
+                ..setup(&caps, &obs, &eps)
+            };
+            let dir = escape_direction((next() * ESCAPE_DIRECTIONS as Real) as usize);
+            let v_b = dir * (next() * 1.2);
+            if !s.check(&v_b, true).verified {
+                continue;
+            }
+            verified += 1;
+            let speed = v.norm() + eps[0];
+            let hit = (0..8).any(|_| {
+                let angle = std::f64::consts::TAU * next();
+                let after = Vector3::new(angle.cos(), angle.sin(), 0.0) * speed * next().sqrt();
+                sampled_min_turning(&s, &v_b, &obs[0], (next() * s.horizon, after)) < -1e-9
+            });
+            touched += usize::from(hit);
+        }
+        (verified, touched)
+    }
+
+    #[test]
+    fn with_full_turn_verified_backups_survive_obstacles_that_turn() {
+        let (verified, touched) = turning_scenes(1.0);
+        assert!(verified > 40, "only {verified} scenes verified");
+        assert_eq!(
+            touched, 0,
+            "{touched} of {verified} verified backups were hit"
+        );
+        // The constant-velocity prediction does not cover such motions: the same scenes
+        // checked with turn = 0 verify backups that a turning obstacle hits.
+        let (verified0, touched0) = turning_scenes(0.0);
+        assert!(
+            verified0 > verified && touched0 > 0,
+            "{verified0} / {touched0}"
+        );
     }
 
     /// Brute force: the clearance at densely sampled times.

@@ -470,6 +470,7 @@ impl Filter {
             // Structures: the escape may use the barrier's margin band (see `static_margin`).
             static_margin: 0.0,
             tube_gain: BACKUP_FEEDBACK_GAIN,
+            turn: p.backup_turn,
             workspace: workspace.map(|w| (base(&q_next), w)),
         };
         for v in candidates {

@@ -194,6 +194,10 @@ pub struct FilterParams {
     /// (a constraint tightening: the escape applied when it does not keep `backup_buffer` of
     /// slack for the changes of the next steps).
     pub backup_buffer: Real,
+    /// How much of its measured speed an obstacle may turn with in the backup check, in
+    /// `[0, 1]` (module [`crate::backup`], `CheckSetup::turn`): 0 predicts constant velocities,
+    /// 1 any direction at the measured speed plus `eps_v`.
+    pub backup_turn: Real,
 }
 
 impl Default for FilterParams {
@@ -223,6 +227,7 @@ impl Default for FilterParams {
             backup_horizon: 0.6,
             backup_margin: 0.005,
             backup_buffer: 0.02,
+            backup_turn: 0.25,
         }
     }
 }
@@ -313,6 +318,12 @@ impl FilterParams {
         positive("backup_horizon", self.backup_horizon)?;
         positive("backup_margin", self.backup_margin)?;
         non_negative("backup_buffer", self.backup_buffer)?;
+        if !(0.0..=1.0).contains(&self.backup_turn) {
+            return Err(RdcbfError::InvalidArgument {
+                name: "backup_turn",
+                reason: format!("must be in [0, 1], got {}", self.backup_turn),
+            });
+        }
         if !self.variant.disturbance_term() {
             return Ok(());
         }
@@ -375,7 +386,8 @@ macro_rules! real_fields {
             intervention_tolerance,
             backup_horizon,
             backup_margin,
-            backup_buffer
+            backup_buffer,
+            backup_turn
         )
     };
 }

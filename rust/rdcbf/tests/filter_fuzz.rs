@@ -33,6 +33,7 @@ const PARAMETER_NAMES: [&str; 19] = [
     "backup_horizon",
     "backup_margin",
     "backup_buffer",
+    "backup_turn",
 ];
 
 /// Mostly ordinary magnitudes in `[-scale, scale]`, sometimes zero, tiny or large.
@@ -202,7 +203,7 @@ fn any_params() -> impl Strategy<Value = FilterParams> {
     };
     (
         prop::sample::select(Variant::ALL.to_vec()),
-        prop::collection::vec(value(), 19),
+        prop::collection::vec(value(), 20),
         (any::<bool>(), any::<bool>(), any::<bool>()),
         prop::sample::select(Feasibility::ALL.to_vec()),
     )
@@ -212,6 +213,7 @@ fn any_params() -> impl Strategy<Value = FilterParams> {
             backup_horizon: v[16],
             backup_margin: v[17],
             backup_buffer: v[18],
+            backup_turn: v[19],
             gamma: v[0],
             alpha: v[1],
             beta: v[2],
