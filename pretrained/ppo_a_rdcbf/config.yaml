@@ -38,4 +38,4 @@ ppo:
     log_std_init: -0.5
 env_id: safe_env/MobileManipulatorApproach-v0
 seed: 1
-hyperparams: /work/wt-train/training/hyperparams/ppo.yml
+hyperparams: training/hyperparams/ppo.yml

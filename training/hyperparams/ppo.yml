@@ -66,3 +66,13 @@ safe_env/MobileManipulatorClutter-v0:
     policy_kwargs:
       <<: *policy_kwargs
       net_arch: {pi: [256, 256], vf: [256, 256]}
+
+# Generated scenarios (domain randomisation): a new hard-tier scenario at every reset, one base
+# goal 3-6 m away in a seeded direction; a generalist policy for A and held-out scenarios.
+safe_env/MobileManipulatorRandom-v0:
+  <<: *defaults
+  n_timesteps: 600000
+  ppo:
+    <<: *ppo
+    n_steps: 2048
+    gamma: 0.995

@@ -208,18 +208,25 @@ fn bench_log<M: Measurement>(c: &mut Criterion<M>, log: &shield_log::ShieldLog) 
         )
         .expect("the log's filter")
     };
-    // The obstacles of each step, moved once here for `step` alone.
-    let moved: Vec<Vec<Obstacle>> = order
-        .iter()
-        .map(|&(e, s)| {
-            let (ep, st) = (&log.episodes[e], &log.episodes[e].steps[s]);
-            ep.obstacles
-                .iter()
-                .zip(st.positions.iter().zip(&st.velocities))
-                .map(|(o, (p, v))| o.moved_to(p, v).expect("a finite logged state"))
-                .collect()
-        })
-        .collect();
+    // The obstacles of each step, moved once here for `step` alone. Each is moved from where
+    // it was the step before, as the binding's `update_obstacles` moves its stored ones: moving
+    // every step from the episode's first position instead rounds the shapes' corners
+    // differently in the last bits, and a near-degenerate QP turns that into a different answer.
+    let mut moved: Vec<Vec<Obstacle>> = Vec::with_capacity(order.len());
+    for &(e, s) in &order {
+        let (ep, st) = (&log.episodes[e], &log.episodes[e].steps[s]);
+        let previous = if s == 0 {
+            &ep.obstacles
+        } else {
+            moved.last().expect("the step before")
+        };
+        let now = previous
+            .iter()
+            .zip(st.positions.iter().zip(&st.velocities))
+            .map(|(o, (p, v))| o.moved_to(p, v).expect("a finite logged state"))
+            .collect();
+        moved.push(now);
+    }
     let mut rows = Vec::with_capacity(order.len());
     let mut f = fresh();
     for (k, &(e, s)) in order.iter().enumerate() {

@@ -151,9 +151,12 @@ impl CheckSetup<'_> {
 
     /// Checks the backup that drives the base at `v_b` from `t0` on.
     ///
-    /// With `stop_at_first`, the walk ends at the first pair that fails (enough for a yes/no
-    /// answer; `survival` is then that pair's time, not the minimum over pairs).
-    pub fn check(&self, v_b: &Vector3, stop_at_first: bool) -> Verdict {
+    /// The walk ends as soon as the survival falls below `floor`; the verdict then only says
+    /// that it is below (`survival` is that pair's time, not the minimum over pairs). `floor =
+    /// horizon` gives a yes/no answer at the first failing pair ([`verifies`](Self::verifies)),
+    /// `-inf` the full verdict, and the best survival found so far ranks candidates without
+    /// walking the rest of those that cannot beat it.
+    pub fn check(&self, v_b: &Vector3, floor: Real) -> Verdict {
         let mut verdict = Verdict {
             verified: true,
             survival: self.horizon,
@@ -165,7 +168,7 @@ impl CheckSetup<'_> {
             if self.t0 + exit < self.horizon {
                 verdict.verified = false;
                 verdict.survival = self.t0 + exit;
-                if stop_at_first {
+                if verdict.survival < floor {
                     return verdict;
                 }
             }
@@ -212,13 +215,18 @@ impl CheckSetup<'_> {
                 if t_fail < verdict.survival {
                     verdict.survival = t_fail;
                     verdict.verified = false;
-                    if stop_at_first {
+                    if verdict.survival < floor {
                         return verdict;
                     }
                 }
             }
         }
         verdict
+    }
+
+    /// Whether the backup at `v_b` is verified (the walk stops at the first failing pair).
+    pub fn verifies(&self, v_b: &Vector3) -> bool {
+        self.check(v_b, self.horizon).verified
     }
 
     /// Conservative advancement of one pair from `t0` to `end`: `(t_fail, c_min)` with
@@ -408,7 +416,7 @@ mod tests {
             };
             let dir = escape_direction((next() * ESCAPE_DIRECTIONS as Real) as usize);
             let v_b = dir * (next() * 1.2);
-            if !s.check(&v_b, true).verified {
+            if !s.verifies(&v_b) {
                 continue;
             }
             verified += 1;
@@ -480,14 +488,14 @@ mod tests {
         let eps = [0.05];
         let s = setup(&caps, &obs, &eps);
         // Standing still, the clearance 1.0 - 0.4 - 0.85 t falls below 0.01 at t = 0.694.
-        let stand = s.check(&Vector3::zeros(), false);
+        let stand = s.check(&Vector3::zeros(), Real::NEG_INFINITY);
         assert!(!stand.verified);
         // (conservative advancement reports it where the clearance reaches 0 at the latest).
         assert!(
             stand.survival >= 0.59 / 0.85 - 1e-9 && stand.survival <= 0.6 / 0.85 + 1e-9,
             "{stand:?}"
         );
-        let aside = s.check(&Vector3::new(0.0, 1.0, 0.0), false);
+        let aside = s.check(&Vector3::new(0.0, 1.0, 0.0), Real::NEG_INFINITY);
         assert!(aside.verified, "{aside:?}");
         assert!(sampled_min(&s, &Vector3::new(0.0, 1.0, 0.0)) >= 0.0);
     }
@@ -525,7 +533,7 @@ mod tests {
             };
             let dir = escape_direction((next() * ESCAPE_DIRECTIONS as Real) as usize);
             let v_b = dir * (next() * 1.4);
-            let verdict = s.check(&v_b, false);
+            let verdict = s.check(&v_b, Real::NEG_INFINITY);
             let truth = sampled_min(&s, &v_b);
             if verdict.verified {
                 verified += 1;
@@ -541,15 +549,69 @@ mod tests {
     }
 
     #[test]
+    fn ranking_with_a_floor_picks_what_full_walks_pick() {
+        let mut state = 0x1234_5678_9abc_def1u64;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as Real / (1u64 << 53) as Real
+        };
+        let mut stopped_early = 0;
+        for _ in 0..200 {
+            let caps = robot();
+            let obs: Vec<Obstacle> = (0..4)
+                .map(|_| {
+                    let p = Point3::new(2.0 * next() - 1.0, 2.0 * next() - 1.0, 0.5);
+                    let v = Vector3::new(2.0 * next() - 1.0, 2.0 * next() - 1.0, 0.0);
+                    Obstacle::sphere(p, 0.1 + 0.2 * next(), v).unwrap()
+                })
+                .collect();
+            let eps = [0.05, 0.1, 0.0, 0.2];
+            let s = CheckSetup {
+                turn: next(),
+                ..setup(&caps, &obs, &eps)
+            };
+            let candidates: Vec<Vector3> = (0..ESCAPE_DIRECTIONS)
+                .map(|k| escape_direction(k) * next())
+                .collect();
+            let rank = |floored: bool| {
+                let mut best = (usize::MAX, Real::NEG_INFINITY, Real::NEG_INFINITY);
+                for (k, v) in candidates.iter().enumerate() {
+                    let floor = if floored { best.1 } else { Real::NEG_INFINITY };
+                    let verdict = s.check(v, floor);
+                    if (verdict.survival, verdict.clearance) > (best.1, best.2) {
+                        best = (k, verdict.survival, verdict.clearance);
+                    }
+                }
+                best
+            };
+            let (full, floored) = (rank(false), rank(true));
+            assert_eq!(full, floored);
+            stopped_early +=
+                usize::from(candidates.iter().any(|v| {
+                    s.check(v, full.1).survival > s.check(v, Real::NEG_INFINITY).survival
+                }));
+        }
+        assert!(
+            stopped_early > 20,
+            "the floor never shortened a walk ({stopped_early})"
+        );
+    }
+
+    #[test]
     fn the_workspace_ends_a_backup() {
         let caps = robot();
         let s = CheckSetup {
             workspace: Some((Point3::origin(), [-0.5, 0.5, -5.0, 5.0])),
             ..setup(&caps, &[], &[])
         };
-        let v = s.check(&Vector3::new(1.0, 0.0, 0.0), false);
+        let v = s.check(&Vector3::new(1.0, 0.0, 0.0), Real::NEG_INFINITY);
         assert!(!v.verified && (v.survival - 0.5).abs() < 1e-12);
-        assert!(s.check(&Vector3::new(0.0, 1.0, 0.0), false).verified);
+        assert!(
+            s.check(&Vector3::new(0.0, 1.0, 0.0), Real::NEG_INFINITY)
+                .verified
+        );
     }
 
     #[test]

@@ -474,7 +474,7 @@ impl Filter {
             workspace: workspace.map(|w| (base(&q_next), w)),
         };
         for v in candidates {
-            if after.check(v, true).verified {
+            if after.verifies(v) {
                 b.committed = Some(*v);
                 return Ok((*u_qp, BackupUse::QpVerified, after.horizon));
             }
@@ -496,7 +496,7 @@ impl Filter {
         let verified = candidates
             .iter()
             .skip(skip)
-            .find(|v| now.check(v, true).verified)
+            .find(|v| now.verifies(v))
             .copied();
         let qp_feasible = !outcome.infeasible();
         let (v, survival, verified) = match verified {
@@ -505,7 +505,9 @@ impl Filter {
             None => {
                 let mut best = (Vector3::zeros(), Real::NEG_INFINITY, Real::NEG_INFINITY);
                 for v in candidates {
-                    let verdict = now.check(v, false);
+                    // A candidate whose survival falls below the best one's cannot win: its
+                    // walk stops there (the ranking is the same as with full walks).
+                    let verdict = now.check(v, best.1);
                     if (verdict.survival, verdict.clearance) > (best.1, best.2) {
                         best = (*v, verdict.survival, verdict.clearance);
                     }

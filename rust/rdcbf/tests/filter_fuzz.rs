@@ -13,7 +13,7 @@ use rdcbf::params::{Feasibility, FilterParams, Variant};
 use rdcbf::RdcbfError;
 
 /// Every parameter name `FilterParams::validate` may report.
-const PARAMETER_NAMES: [&str; 19] = [
+const PARAMETER_NAMES: [&str; 20] = [
     "gamma",
     "alpha",
     "beta",
