@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from conftest import APPROACH_ID as A_ID
 
-import safe_env  # noqa: F401  (registers the ids)
+import safe_env  # registers the ids
 from safe_env import _rdcbf
 from safe_env.filter import make_filter, make_params
 from safe_env.planners import GoalPlanner
