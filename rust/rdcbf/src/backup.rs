@@ -326,6 +326,17 @@ pub fn escape_direction(k: usize) -> Vector3 {
 mod tests {
     use super::*;
 
+    /// A seeded stream of uniform numbers in [0, 1) (xorshift64), for the random scenes.
+    fn uniform(seed: u64) -> impl FnMut() -> Real {
+        let mut state = seed;
+        move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as Real / (1u64 << 53) as Real
+        }
+    }
+
     fn robot() -> Vec<CapsuleSnapshot> {
         // A vertical capsule at the origin (a stand-in for the robot).
         vec![CapsuleSnapshot::new(
@@ -390,13 +401,7 @@ mod tests {
     /// verified one, 8 motions that turn once (at a random time, into a random direction, at
     /// most at the measured speed plus `eps_v`). Returns (verified, touched by a turning motion).
     fn turning_scenes(turn: Real) -> (usize, usize) {
-        let mut state = 0x9e37_79b9_7f4a_7c15u64;
-        let mut next = || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            (state >> 11) as Real / (1u64 << 53) as Real
-        };
+        let mut next = uniform(0x9e37_79b9_7f4a_7c15u64);
         let (mut verified, mut touched) = (0, 0);
         for _ in 0..300 {
             let caps = [CapsuleSnapshot::new(
@@ -503,13 +508,7 @@ mod tests {
     #[test]
     fn verified_backups_never_touch_under_dense_sampling() {
         // Random scenes: whenever the check verifies, the densely sampled clearance is >= 0.
-        let mut state = 0x2545_f491_4f6c_dd1du64;
-        let mut next = || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            (state >> 11) as Real / (1u64 << 53) as Real
-        };
+        let mut next = uniform(0x2545_f491_4f6c_dd1du64);
         let (mut verified, mut rejected) = (0, 0);
         for _ in 0..400 {
             let caps = [CapsuleSnapshot::new(
@@ -550,13 +549,7 @@ mod tests {
 
     #[test]
     fn ranking_with_a_floor_picks_what_full_walks_pick() {
-        let mut state = 0x1234_5678_9abc_def1u64;
-        let mut next = || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            (state >> 11) as Real / (1u64 << 53) as Real
-        };
+        let mut next = uniform(0x1234_5678_9abc_def1u64);
         let mut stopped_early = 0;
         for _ in 0..200 {
             let caps = robot();
