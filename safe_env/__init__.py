@@ -25,7 +25,11 @@ from safe_env.errors import (
 register_envs()
 
 from safe_env.generator import generate_scenario  # noqa: E402
-from safe_env.planners import GoalPlanner, RoutePlanner  # noqa: E402  (after the registration)
+from safe_env.planners import (  # noqa: E402  (after the registration)
+    GoalPlanner,
+    RandomPlanner,
+    RoutePlanner,
+)
 from safe_env.shield import ShieldStats, ShieldWrapper  # noqa: E402
 
 __all__ = [
@@ -35,6 +39,7 @@ __all__ = [
     "ModelError",
     "NoRouteError",
     "ParameterError",
+    "RandomPlanner",
     "RdcbfError",
     "RoutePlanner",
     "ShieldStats",

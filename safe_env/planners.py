@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import abc
+import zlib
 from typing import Any, Protocol, runtime_checkable
 
 import gymnasium
@@ -10,7 +11,14 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["LOW_POSTURE", "GoalPlanner", "Planner", "RoutePlanner", "VelocityPlanner"]
+__all__ = [
+    "LOW_POSTURE",
+    "GoalPlanner",
+    "Planner",
+    "RandomPlanner",
+    "RoutePlanner",
+    "VelocityPlanner",
+]
 
 FloatArray = NDArray[np.float64]
 
@@ -170,6 +178,51 @@ class GoalPlanner(VelocityPlanner):
             dq /= ratio
         u[2:] = dq
         return u
+
+
+class RandomPlanner(VelocityPlanner):
+    """A stress test for a shield, not a planner: a command drawn uniformly inside the velocity
+    bounds and held for ``hold`` seconds, then the next one, blind to goals and obstacles.
+
+    The stream is seeded by ``seed`` and the episode's start (the robot's state and the
+    obstacles' measured positions at ``reset``), so the same scenario and reset seed give the
+    same commands in whichever process runs the episode.
+
+    Args:
+        env: The environment (any wrapper; the unwrapped env is read).
+        hold: Seconds each command is held (> 0; rounded to whole control steps, at least one).
+        seed: Mixed into the stream (other commands on the same episodes).
+
+    Raises:
+        ValueError: ``hold`` not finite and > 0, or ``seed`` negative.
+    """
+
+    def __init__(self, env: gymnasium.Env, hold: float = 0.5, seed: int = 0) -> None:
+        if not (np.isfinite(hold) and hold > 0.0):
+            raise ValueError(f"hold must be > 0 seconds, got {hold!r}")
+        if int(seed) != seed or seed < 0:
+            raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+        self.env = env.unwrapped
+        self.hold = float(hold)
+        self.seed = int(seed)
+        self._steps = max(1, round(self.hold / float(self.env.control_dt)))
+        self.reset()
+
+    def reset(self) -> None:
+        env = self.env
+        q, _ = env.robot_state()
+        positions, _ = env.measured_obstacle_arrays()
+        start = np.concatenate([q, np.asarray(positions, dtype=np.float64).ravel()])
+        self._rng = np.random.default_rng([self.seed, zlib.crc32(start.tobytes())])
+        self._calls = 0
+        self._u = np.zeros(8)
+
+    def velocity(self) -> FloatArray:
+        if self._calls % self._steps == 0:
+            lo, hi = self.env.velocity_limits
+            self._u = self._rng.uniform(lo, hi)
+        self._calls += 1
+        return self._u.copy()
 
 
 #: The lowered travel posture (arm joints j1..j6, rad) the RoutePlanner takes under structures

@@ -149,3 +149,52 @@ def test_scenario_b_static_clutter_has_a_passage():
             assert info["is_success"] and info["collisions"] == 0, seed
     finally:
         env.close()
+
+
+def test_random_planner_is_reproducible_and_inside_the_bounds():
+    """The same scenario and reset seed give the same commands, in a fresh planner and env too;
+    another reset seed or planner seed gives others; every command is inside the bounds and is
+    held for ``hold`` seconds."""
+    from safe_env import RandomPlanner
+
+    def commands(reset_seed, planner_seed=0, steps=30):
+        env = gymnasium.make(A_ID)
+        try:
+            env.reset(seed=reset_seed)
+            planner = RandomPlanner(env, hold=0.2, seed=planner_seed)
+            base = env.unwrapped
+            lo, hi = base.velocity_limits
+            out = []
+            for _ in range(steps):
+                u = planner.velocity()
+                assert np.all(u >= lo) and np.all(u <= hi)
+                out.append(u)
+                env.step(base.velocity_to_action(u))
+            return np.array(out)
+        finally:
+            env.close()
+
+    first = commands(3)
+    assert np.array_equal(first, commands(3))
+    assert not np.array_equal(first, commands(4))
+    assert not np.array_equal(first, commands(3, planner_seed=1))
+    # hold 0.2 s = 10 control steps per command.
+    assert np.array_equal(first[0], first[9]) and not np.array_equal(first[9], first[10])
+
+
+def test_random_planner_argument_errors():
+    from safe_env import RandomPlanner
+
+    env = gymnasium.make(A_ID)
+    try:
+        env.reset(seed=0)
+        for kwargs, name in (
+            ({"hold": 0.0}, "hold"),
+            ({"hold": float("nan")}, "hold"),
+            ({"seed": -1}, "seed"),
+            ({"seed": 1.5}, "seed"),
+        ):
+            with pytest.raises(ValueError, match=name):
+                RandomPlanner(env, **kwargs)
+    finally:
+        env.close()

@@ -224,12 +224,19 @@ def _route(env: Any, **opts: Any) -> Any:
     return RoutePlanner(env, **opts)
 
 
+def _random(env: Any, **opts: Any) -> Any:
+    from safe_env.planners import RandomPlanner
+
+    return RandomPlanner(env, **opts)
+
+
 #: Every planner by name (``--planner NAME``): a factory ``(env, **opts) -> planner``.
 PLANNERS: dict[str, Callable[..., Any]] = {
     "goal": _goal,
     "route": _route,
     "apf": _apf,
     "mpc": _mpc,
+    "random": _random,
 }
 
 
