@@ -175,10 +175,11 @@ impl CheckSetup<'_> {
         }
         for (obs, &eps_v) in self.obstacles.iter().zip(self.eps_v) {
             let (centre, bound) = obs.bounding_sphere();
+            let speed = obs.velocity.norm();
             let velocity = obs.velocity * (1.0 - self.turn);
-            let eps_v = eps_v + self.turn * obs.velocity.norm();
+            let eps_v = eps_v + self.turn * speed;
             let rel_speed = (velocity - v_b).norm();
-            let (tolerance, margin) = if obs.velocity.norm() > STATIC_SPEED {
+            let (tolerance, margin) = if speed > STATIC_SPEED {
                 (self.tolerance + self.moving_buffer, self.margin)
             } else {
                 (self.tolerance + self.static_buffer, self.static_margin)
