@@ -51,6 +51,7 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.utils import set_random_seed
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecNormalize
 
+from training.bc import check_bc, warm_start
 from training.callbacks import SafetyMetricsCallback
 from training.common import (
     APPROACH_ID,
@@ -91,6 +92,7 @@ CONFIG_KEYS = frozenset(
         "env_kwargs",
         "intervention_penalty",
         "residual",
+        "bc",
         "normalize",
         "checkpoint_freq",
         "torch_threads",
@@ -163,6 +165,7 @@ def resolve_config(
     penalty_mode: str | None = None,
     residual: str | None = None,
     residual_scale: float | None = None,
+    bc: str | None = None,
     overrides: Sequence[str] = (),
 ) -> dict[str, Any]:
     """The full configuration of a run: the file's entry, then ``overrides``, then the flags.
@@ -177,6 +180,8 @@ def resolve_config(
         intervention_penalty, penalty_mode: Override ``intervention_penalty.coef`` / ``.mode``.
         residual, residual_scale: Override ``residual.planner`` / ``.scale`` (a planner name
             makes the policy a correction to that planner's command; ``"none"``: plain PPO).
+        bc: Override ``bc.planner``: a planner name warm-starts the policy by cloning that
+            planner (:mod:`training.bc`); ``"none"``: from scratch.
         overrides: ``"dotted.key=value"`` strings (values parsed as YAML).
 
     Returns:
@@ -221,6 +226,10 @@ def resolve_config(
         "scale": float(res.get("scale", 0.3)),
         "options": dict(res.get("options") or {}),
     }
+    bc_entry = dict(config.get("bc") or {})
+    if bc is not None:
+        bc_entry["planner"] = bc
+    config["bc"] = check_bc(bc_entry)
     config["shield"] = shield_label(check_shield(config.get("shield")))
     config["env_id"] = env_id
     config["seed"] = int(seed)
@@ -251,6 +260,10 @@ def _validate(config: Mapping[str, Any]) -> None:
         )
     if not (np.isfinite(res["scale"]) and 0.0 < res["scale"] <= 2.0):
         raise ValueError(f"residual.scale must be in (0, 2], got {res['scale']!r}")
+    if config["bc"]["planner"] is not None and res["planner"] is not None:
+        raise ValueError(
+            "bc and residual exclude each other: a residual policy starts at its planner"
+        )
     if config["shield_params"] and check_shield(config["shield"]) is None:
         raise ValueError("shield_params were given but the shield is 'none'")
     if not isinstance(config.get("ppo"), dict) or "policy" not in config["ppo"]:
@@ -409,6 +422,19 @@ def train(
         except TypeError as err:
             raise ValueError(f"invalid PPO argument in config['ppo']: {err}") from err
         model.set_logger(configure(str(run / "logs"), ["csv", "tensorboard"]))
+        bc_rounds = None
+        if config["bc"]["planner"] is not None:
+            start = time.perf_counter()
+            bc_rounds = warm_start(model, venv, config, progress=progress_bar)
+            bc_seconds = time.perf_counter() - start
+            # The warm start alone, a run folder of its own (`training.evaluate RUN/bc`).
+            (run / "bc").mkdir(exist_ok=True)
+            model.save(run / "bc" / "model.zip")
+            venv.save(str(run / "bc" / "vecnormalize.pkl"))
+            for name in ("config.yaml", "command.txt"):
+                (run / "bc" / name).write_bytes((run / name).read_bytes())
+            with open(run / "bc" / "bc.json", "w", encoding="utf-8") as f:
+                json.dump(finite_or_null({"seconds": bc_seconds, "rounds": bc_rounds}), f, indent=2)
         callbacks = [SafetyMetricsCallback()]
         ckpt = int(config.get("checkpoint_freq") or 0)
         if ckpt > 0:
@@ -440,6 +466,7 @@ def train(
             "wall_seconds": wall,
             "steps_per_second": model.num_timesteps / wall if wall > 0 else None,
             "shield_stats": summaries if any(s is not None for s in summaries) else None,
+            "bc": bc_rounds,
         }
         with open(run / "train_summary.json", "w", encoding="utf-8") as f:
             json.dump(finite_or_null(summary), f, indent=2)
@@ -506,6 +533,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="largest correction per action component, in normalised units (default 0.3)",
     )
     p.add_argument(
+        "--bc",
+        default=None,
+        metavar="PLANNER",
+        help=f"warm start: clone this planner ({', '.join(PLANNERS)}) with DAgger rounds before "
+        "PPO (training.bc; bc.* keys set the sizes); none: from scratch",
+    )
+    p.add_argument(
         "--set",
         action="append",
         default=[],
@@ -535,6 +569,7 @@ def main(argv: Sequence[str] | None = None) -> TrainResult:
             penalty_mode=args.penalty_mode,
             residual=args.residual,
             residual_scale=args.residual_scale,
+            bc=args.bc,
             overrides=args.set,
         )
         check_env_config(config)

@@ -16,6 +16,9 @@
 #                     training.rollout.PLANNERS (goal, route, ...), the policy's action is a
 #                     correction of at most `scale` (normalised units) to that planner's command
 #                     and the observation ends with the planner's command (safe_env.residual)
+#   bc                warm start, off by default (planner: null): with a planner name, the policy is
+#                     first fitted to that planner's commands (behaviour cloning, then DAgger
+#                     rounds; keys and defaults in training.bc.BC_DEFAULTS), then PPO trains it
 #   normalize         VecNormalize arguments (the statistics are saved next to the model)
 #   checkpoint_freq   environment steps between checkpoints (0: none)
 #   torch_threads     torch intra-op threads (the envs run in their own processes)
