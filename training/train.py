@@ -93,6 +93,8 @@ CONFIG_KEYS = frozenset(
         "intervention_penalty",
         "residual",
         "bc",
+        "init_from",
+        "critic_warmup",
         "normalize",
         "checkpoint_freq",
         "torch_threads",
@@ -166,6 +168,7 @@ def resolve_config(
     residual: str | None = None,
     residual_scale: float | None = None,
     bc: str | None = None,
+    init_from: str | Path | None = None,
     overrides: Sequence[str] = (),
 ) -> dict[str, Any]:
     """The full configuration of a run: the file's entry, then ``overrides``, then the flags.
@@ -182,6 +185,8 @@ def resolve_config(
             makes the policy a correction to that planner's command; ``"none"``: plain PPO).
         bc: Override ``bc.planner``: a planner name warm-starts the policy by cloning that
             planner (:mod:`training.bc`); ``"none"``: from scratch.
+        init_from: Override ``init_from``: a run folder whose weights and normalisation
+            statistics start this run (its spaces and network must match).
         overrides: ``"dotted.key=value"`` strings (values parsed as YAML).
 
     Returns:
@@ -230,6 +235,10 @@ def resolve_config(
     if bc is not None:
         bc_entry["planner"] = bc
     config["bc"] = check_bc(bc_entry)
+    if init_from is not None:
+        config["init_from"] = str(init_from)
+    config["init_from"] = config.get("init_from") or None
+    config["critic_warmup"] = config.get("critic_warmup", 0)
     config["shield"] = shield_label(check_shield(config.get("shield")))
     config["env_id"] = env_id
     config["seed"] = int(seed)
@@ -264,6 +273,20 @@ def _validate(config: Mapping[str, Any]) -> None:
         raise ValueError(
             "bc and residual exclude each other: a residual policy starts at its planner"
         )
+    if config["init_from"] is not None:
+        source = Path(config["init_from"])
+        for name in ("model.zip", "vecnormalize.pkl"):
+            if not (source / name).is_file():
+                raise ValueError(f"init_from {str(source)!r} has no {name}")
+        if config["bc"]["planner"] is not None:
+            raise ValueError("bc and init_from exclude each other: both set the initial weights")
+    warmup = config["critic_warmup"]
+    if not isinstance(warmup, int) or isinstance(warmup, bool) or warmup < 0:
+        raise ValueError(f"critic_warmup must be an integer >= 0, got {warmup!r}")
+    if warmup >= config["n_timesteps"]:
+        raise ValueError(
+            f"critic_warmup ({warmup}) must be below n_timesteps ({config['n_timesteps']})"
+        )
     if config["shield_params"] and check_shield(config["shield"]) is None:
         raise ValueError("shield_params were given but the shield is 'none'")
     if not isinstance(config.get("ppo"), dict) or "policy" not in config["ppo"]:
@@ -274,6 +297,7 @@ def _validate(config: Mapping[str, Any]) -> None:
         "clip_obs",
         "clip_reward",
         "epsilon",
+        "training",
     }
     if unknown_norm:
         raise ValueError(f"unknown normalize keys {sorted(unknown_norm)}")
@@ -446,11 +470,26 @@ def train(
                     save_vecnormalize=True,
                 )
             )
+        if config["init_from"] is not None:
+            load_initial_weights(model, venv, config["init_from"])
         start = time.perf_counter()
+        callback = CallbackList(callbacks)
+        warmup = int(config.get("critic_warmup") or 0)
+        if warmup > 0:
+            # The critic learns the policy it starts from before the actor moves: PPO's first
+            # advantages then come from a critic of this policy, not of the one that made the
+            # initial weights (a planner's demonstrations, another run).
+            actor = _actor_parameters(model.policy)
+            for p in actor:
+                p.requires_grad_(False)
+            model.learn(total_timesteps=warmup, callback=callback, progress_bar=progress_bar)
+            for p in actor:
+                p.requires_grad_(True)
         model.learn(
-            total_timesteps=int(config["n_timesteps"]),
-            callback=CallbackList(callbacks),
+            total_timesteps=int(config["n_timesteps"]) - warmup,
+            callback=callback,
             progress_bar=progress_bar,
+            reset_num_timesteps=warmup == 0,
         )
         wall = time.perf_counter() - start
         model_path = run / "model.zip"
@@ -473,6 +512,47 @@ def train(
     finally:
         venv.close()
     return TrainResult(run, model_path, vecnorm_path, int(model.num_timesteps), wall)
+
+
+def _actor_parameters(policy: Any) -> list[torch.nn.Parameter]:
+    """The parameters that shape the action distribution (not the critic's)."""
+    params = [*policy.mlp_extractor.policy_net.parameters(), *policy.action_net.parameters()]
+    if not policy.share_features_extractor:
+        params += list(policy.pi_features_extractor.parameters())
+    return [*params, policy.log_std]
+
+
+def load_initial_weights(model: Any, venv: VecNormalize, run_dir: str | Path) -> None:
+    """Start ``model`` and ``venv`` from the run folder ``run_dir``: every network weight and
+    the normalisation statistics. The log standard deviation stays the configured
+    ``log_std_init`` (exploration is this run's choice).
+
+    Raises:
+        ValueError: when the folder's network or observations do not match this run's.
+    """
+    import pickle
+
+    source = Path(run_dir)
+    loaded = PPO.load(source / "model.zip", device="cpu")
+    state = loaded.policy.state_dict()
+    own = model.policy.state_dict()
+    state["log_std"] = own["log_std"]
+    mismatched = sorted(k for k in own if k not in state or state[k].shape != own[k].shape)
+    if mismatched or set(state) != set(own):
+        raise ValueError(
+            f"init_from {str(source)!r}: its network does not match this run's "
+            f"(parameters {mismatched or sorted(set(state) ^ set(own))})"
+        )
+    model.policy.load_state_dict(state)
+    with open(source / "vecnormalize.pkl", "rb") as f:
+        stats = pickle.load(f)
+    if stats.obs_rms.mean.shape != venv.obs_rms.mean.shape:
+        raise ValueError(
+            f"init_from {str(source)!r}: observations of shape {stats.obs_rms.mean.shape}, "
+            f"this run's are {venv.obs_rms.mean.shape}"
+        )
+    venv.obs_rms = stats.obs_rms
+    venv.ret_rms = stats.ret_rms
 
 
 # -------------------------------------------------------------------------------------- CLI
@@ -540,6 +620,13 @@ def build_parser() -> argparse.ArgumentParser:
         "PPO (training.bc; bc.* keys set the sizes); none: from scratch",
     )
     p.add_argument(
+        "--init-from",
+        default=None,
+        metavar="RUN_DIR",
+        help="start from this run folder's weights and normalisation statistics "
+        "(e.g. RUN/bc, a warm start)",
+    )
+    p.add_argument(
         "--set",
         action="append",
         default=[],
@@ -570,6 +657,7 @@ def main(argv: Sequence[str] | None = None) -> TrainResult:
             residual=args.residual,
             residual_scale=args.residual_scale,
             bc=args.bc,
+            init_from=args.init_from,
             overrides=args.set,
         )
         check_env_config(config)

@@ -19,7 +19,13 @@
 #   bc                warm start, off by default (planner: null): with a planner name, the policy is
 #                     first fitted to that planner's commands (behaviour cloning, then DAgger
 #                     rounds; keys and defaults in training.bc.BC_DEFAULTS), then PPO trains it
-#   normalize         VecNormalize arguments (the statistics are saved next to the model)
+#   init_from         a run folder whose weights and VecNormalize statistics start the run (null:
+#                     fresh weights); its spaces and network must match. log_std stays this run's
+#   critic_warmup     environment steps at the start during which only the critic learns (the
+#                     actor frozen), for a run that starts from weights it should not lose
+#   normalize         VecNormalize arguments (the statistics are saved next to the model;
+#                     training: false keeps them fixed, e.g. when fine-tuning from init_from,
+#                     whose statistics the network was fitted to)
 #   checkpoint_freq   environment steps between checkpoints (0: none)
 #   torch_threads     torch intra-op threads (the envs run in their own processes)
 # policy_kwargs.activation_fn is a name: tanh, relu, elu, leaky_relu, gelu, silu.
@@ -33,6 +39,8 @@ defaults: &defaults
   env_kwargs: {}
   intervention_penalty: {coef: 0.0, mode: norm}
   residual: {planner: null, scale: 0.3, options: {}}
+  init_from: null
+  critic_warmup: 0
   normalize: {norm_obs: true, norm_reward: true, clip_obs: 10.0, clip_reward: 10.0}
   checkpoint_freq: 50000
   torch_threads: 1
