@@ -133,3 +133,72 @@ def test_cli_warm_start_writes_its_own_run_folder(tmp_path):
     assert config["bc"]["planner"] == "goal" and config["bc"]["episodes"] == 2
     summary = json.loads((run_dir / "train_summary.json").read_text())
     assert len(summary["bc"]) == 2
+
+
+# ------------------------------------------------------------------ init_from, critic_warmup
+
+
+def test_bad_init_from_and_warmup_are_rejected(tmp_path):
+    with pytest.raises(ValueError, match=r"init_from .* has no model\.zip"):
+        train.resolve_config(A_ID, init_from=tmp_path)
+    with pytest.raises(ValueError, match="critic_warmup must be an integer >= 0, got -1"):
+        train.resolve_config(A_ID, overrides=["critic_warmup=-1"])
+    with pytest.raises(ValueError, match="critic_warmup \\(500\\) must be below n_timesteps"):
+        train.resolve_config(A_ID, n_timesteps=500, overrides=["critic_warmup=500"])
+
+
+def test_init_from_copies_weights_and_statistics_but_not_log_std(tmp_path):
+    config = train.resolve_config(
+        A_ID,
+        seed=1,
+        n_timesteps=128,
+        overrides=[*SMALL, "n_envs=1", "ppo.policy_kwargs.log_std_init=-1.0"],
+    )
+    source = train.train(config, tmp_path / "src", progress_bar=False, command=["test"]).run_dir
+    config = train.resolve_config(
+        A_ID,
+        seed=2,
+        init_from=source,
+        overrides=[*SMALL, "n_envs=1", "ppo.policy_kwargs.log_std_init=-2.0"],
+    )
+    venv = VecNormalize(train.build_vec_env(config), gamma=0.99)
+    try:
+        policy_kwargs = train.ppo_kwargs(config)["policy_kwargs"]
+        model = PPO("MlpPolicy", venv, seed=2, policy_kwargs=policy_kwargs)
+        train.load_initial_weights(model, venv, source)
+        src = PPO.load(source / "model.zip", device="cpu")
+        for name, value in src.policy.state_dict().items():
+            ours = model.policy.state_dict()[name]
+            if name == "log_std":
+                assert torch.all(ours == -2.0) and torch.all(value > -1.5)
+            else:
+                assert torch.equal(ours, value), name
+        stats = VecNormalize.load(str(source / "vecnormalize.pkl"), train.build_vec_env(config))
+        np.testing.assert_array_equal(venv.obs_rms.mean, stats.obs_rms.mean)
+        assert venv.ret_rms.var == stats.ret_rms.var
+        wide = PPO("MlpPolicy", venv, seed=2, policy_kwargs={"net_arch": [48]})
+        with pytest.raises(ValueError, match="its network does not match this run's"):
+            train.load_initial_weights(wide, venv, source)
+    finally:
+        venv.close()
+
+
+def test_frozen_actor_parameters_stay_while_the_critic_learns():
+    config = train.resolve_config(A_ID, seed=5, overrides=[*SMALL, "n_envs=1"])
+    venv = VecNormalize(train.build_vec_env(config), gamma=0.99)
+    try:
+        model = PPO(
+            "MlpPolicy", venv, seed=5, policy_kwargs={"net_arch": [32]}, n_steps=64, batch_size=64
+        )
+        actor = train._actor_parameters(model.policy)
+        actor_ids = {id(p) for p in actor}
+        critic = [p for p in model.policy.parameters() if id(p) not in actor_ids]
+        before_a = [p.detach().clone() for p in actor]
+        before_c = [p.detach().clone() for p in critic]
+        for p in actor:
+            p.requires_grad_(False)
+        model.learn(total_timesteps=128)
+        assert all(torch.equal(a, b) for a, b in zip(actor, before_a, strict=True))
+        assert any(not torch.equal(c, b) for c, b in zip(critic, before_c, strict=True))
+    finally:
+        venv.close()
