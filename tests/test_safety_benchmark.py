@@ -108,6 +108,7 @@ def test_cli_writes_every_file_with_the_right_columns(cli_run):
         "collided_hi",
         "collision_steps",
         "success_rate",
+        "safe_success_rate",
         "timeouts",
         "infeasible_rate",
         "backup_rate",
@@ -341,6 +342,9 @@ def test_aggregation_on_hand_made_records():
     assert c["collided_rate"] == pytest.approx(1 / 3)
     assert (c["collided_lo"], c["collided_hi"]) == pytest.approx(sb.wilson_interval(1, 3))
     assert (c["success"], c["timeouts"], c["steps"], c["shielded_steps"]) == (1, 1, 400, 400)
+    assert (c["safe_success"], c["safe_success_rate"]) == (1, pytest.approx(1 / 3))
+    hard = cells[2]
+    assert (hard["success"], hard["safe_success"]) == (1, 0)
     assert c["infeasible_rate"] == pytest.approx(10 / 400)
     assert c["backup_rate"] == pytest.approx(5 / 400) and c["status_backup"] == 5
     assert c["min_distance"] == -0.02 and c["min_distance_median"] == pytest.approx(0.3)

@@ -32,7 +32,8 @@ command that reruns the episode). Everything but the two timing fields is determ
 
 **Cell** (``cells.csv``, one row per tier × variant × planner): ``episodes``, ``failed``,
 ``collided`` with ``collided_rate`` and its Wilson 95 % interval ``collided_lo`` /
-``collided_hi``, ``collision_steps``, ``success`` / ``success_rate``, ``timeouts`` /
+``collided_hi``, ``collision_steps``, ``success`` / ``success_rate``, ``safe_success`` /
+``safe_success_rate`` (every goal reached and no collision), ``timeouts`` /
 ``timeout_rate``, ``steps``, ``shielded_steps``, ``infeasible_steps`` / ``infeasible_rate``
 and ``backup_steps`` / ``backup_rate`` (per shielded step), ``status_<name>`` totals,
 ``min_distance`` (smallest of all episodes) and ``min_distance_median``, ``h_min`` and
@@ -497,6 +498,7 @@ def cell(
     infeasible = sum(int(r["infeasible_steps"]) for r in records)
     backup = sum(int(r["backup_steps"]) for r in records)
     success = sum(bool(r["success"]) for r in records)
+    safe_success = sum(bool(r["success"]) and not bool(r["collided"]) for r in records)
     timeouts = sum(bool(r["timed_out"]) for r in records)
     statuses = [*STATUS_NAMES]
     for r in records:
@@ -514,6 +516,8 @@ def cell(
         "collision_steps": sum(int(r["collision_steps"]) for r in records),
         "success": success,
         "success_rate": _rate(success, n),
+        "safe_success": safe_success,
+        "safe_success_rate": _rate(safe_success, n),
         "timeouts": timeouts,
         "timeout_rate": _rate(timeouts, n),
         "steps": steps,
@@ -655,6 +659,7 @@ TABLE: tuple[tuple[str, Callable[[Mapping[str, Any]], str]], ...] = (
     ("collided (rate; 95% CI)", _collided_text),
     ("collision steps", lambda c: format_value(c["collision_steps"], "d")),
     ("success", lambda c: format_value(c["success_rate"], ".1%")),
+    ("collision-free success", lambda c: format_value(c["safe_success_rate"], ".1%")),
     ("timeouts", lambda c: format_value(c["timeouts"], "d")),
     ("infeasible steps", lambda c: format_value(c["infeasible_rate"], ".2%")),
     ("backup steps", lambda c: format_value(c["backup_rate"], ".2%")),
@@ -685,7 +690,8 @@ NOTES = """\
 * **collided**: episodes with at least one step in contact (`info["cost"] > 0`, MuJoCo's
   contacts and distances, never the shield's model), with the Wilson 95 % score interval;
   **collision steps**: such steps in total. **success**: every goal reached
-  (`info["is_success"]`); **timeouts**: truncated without success.
+  (`info["is_success"]`), whether or not the episode collided on the way; **collision-free
+  success**: every goal reached without a collision; **timeouts**: truncated without success.
 * **infeasible steps** / **backup steps**: share of the shielded steps where the CBF-QP was
   infeasible (`info["shield_qp_infeasible"]` when the shield reports it, else status
   `relaxed` or `braking`) / where the backup answered (status `backup`).
