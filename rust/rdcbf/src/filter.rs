@@ -493,9 +493,7 @@ impl Filter {
         // what the caller wants; the committed one is not preferred here: re-committing to the
         // same retreat lets an obstacle herd the robot ahead of it).
         let skip = usize::from(b.committed.is_some());
-        let verified = candidates
-            .iter()
-            .skip(skip)
+        let verified = side_first(b.committed, &candidates[skip..])
             .find(|v| now.verifies(v))
             .copied();
         let qp_feasible = !outcome.infeasible();
@@ -823,6 +821,23 @@ fn order_candidates(
     n
 }
 
+/// `candidates` in their order, those that keep to the committed escape's side (a
+/// non-negative dot product with it: standing still does) first, then the ones that turn back
+/// against it. Flipping between opposite sides of an obstacle from step to step loses the time
+/// either side offered (an overtaking mover and a slow one ahead closed such a gap on a robot
+/// whose escapes alternated left and right).
+fn side_first(
+    committed: Option<Vector3>,
+    candidates: &[Vector3],
+) -> impl Iterator<Item = &Vector3> {
+    let keeps = move |v: &&Vector3| committed.is_none_or(|c| c.dot(v) >= 0.0);
+    let turns = move |v: &&Vector3| !keeps(v);
+    candidates
+        .iter()
+        .filter(keeps)
+        .chain(candidates.iter().filter(turns))
+}
+
 /// For each capsule, the largest Frobenius norm of the point Jacobian over its axis (the
 /// norm is convex in the point, so its largest value is at an endpoint): a bound on how fast
 /// the capsule moves for a joint-velocity error of unit norm.
@@ -911,5 +926,38 @@ fn push_row(
 ) {
     if norm > min_row_norm || (keep_null && phi < 0.0) {
         constraints.push_with_priority(dh_dq, -phi, tag, tag::priority(tag));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn side_first_keeps_the_order_and_puts_reversals_last() {
+        let v = |x: Real, y: Real| Vector3::new(x, y, 0.0);
+        let cands = [
+            v(-1.0, 0.0),
+            v(0.0, 1.0),
+            v(1.0, 0.0),
+            v(0.0, -1.0),
+            v(0.0, 0.0),
+        ];
+        let order =
+            |c: Option<Vector3>| -> Vec<Vector3> { side_first(c, &cands).copied().collect() };
+        // No committed escape, or standing still committed: the order is unchanged.
+        assert_eq!(order(None), cands);
+        assert_eq!(order(Some(v(0.0, 0.0))), cands);
+        // Committed to +x: -x turns back and goes last, the others keep their order (a
+        // perpendicular escape and standing still keep the side).
+        assert_eq!(
+            order(Some(v(0.8, 0.0))),
+            [cands[1], cands[2], cands[3], cands[4], cands[0]]
+        );
+        // Committed to (1, 1): -x and -y both turn back, in their own order.
+        assert_eq!(
+            order(Some(v(1.0, 1.0))),
+            [cands[1], cands[2], cands[4], cands[0], cands[3]]
+        );
     }
 }
