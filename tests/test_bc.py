@@ -4,6 +4,7 @@ planner's labels, the picklable actor against SB3's own prediction, and the CLI'
 from __future__ import annotations
 
 import json
+import pickle
 
 import numpy as np
 import pytest
@@ -98,8 +99,8 @@ def test_fit_sets_the_normalisers_and_brings_the_actor_to_the_labels(model_and_d
 
 
 def test_the_workers_actor_is_sb3s_deterministic_action(model_and_demos):
-    config, model, venv, demos = model_and_demos
-    actor = bcmod._Actor(model.policy, venv.obs_rms.mean, venv.obs_rms.var, config["normalize"])
+    _config, model, venv, demos = model_and_demos
+    actor = pickle.loads(pickle.dumps(bcmod._Actor(model.policy, venv)))
     obs = demos.obs[::7]
     ours = np.stack([actor(o) for o in obs])
     sb3, _ = model.predict(venv.normalize_obs(obs), deterministic=True)

@@ -145,26 +145,18 @@ class Demonstrations:
 
 
 class _Actor:
-    """The policy's deterministic action, outside SB3 (picklable, for the worker processes):
-    VecNormalize's observation transform, then the actor network's mean, clipped."""
+    """The policy's deterministic action, as SB3 computes it: the VecNormalize wrapper's
+    ``normalize_obs``, then the policy's own ``predict``. Pickled (for the worker processes) it
+    carries copies of both, VecNormalize's statistics without its environments; in this process
+    it reads them as they are, which the warm start leaves alone while a round runs."""
 
-    def __init__(self, policy: Any, obs_mean: np.ndarray, obs_var: np.ndarray, norm: dict) -> None:
-        self.features = copy.deepcopy(policy.pi_features_extractor).cpu()
-        self.net = copy.deepcopy(policy.mlp_extractor.policy_net).cpu()
-        self.head = copy.deepcopy(policy.action_net).cpu()
-        self.mean = obs_mean.astype(np.float64)
-        self.std = np.sqrt(obs_var.astype(np.float64) + float(norm.get("epsilon", 1e-8)))
-        self.clip = float(norm.get("clip_obs", 10.0))
-        self.norm_obs = bool(norm.get("norm_obs", True))
+    def __init__(self, policy: Any, venv: Any) -> None:
+        self.policy = policy
+        self.normalizer = venv
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
-        x = np.asarray(obs, dtype=np.float64)
-        if self.norm_obs:
-            x = np.clip((x - self.mean) / self.std, -self.clip, self.clip)
-        with torch.no_grad():
-            t = torch.as_tensor(x, dtype=torch.float32).reshape(1, -1)
-            a = self.head(self.net(self.features(t))).numpy().reshape(-1)
-        return np.clip(a, -1.0, 1.0).astype(np.float32)
+        action, _ = self.policy.predict(self.normalizer.normalize_obs(obs), deterministic=True)
+        return np.clip(action, -1.0, 1.0).astype(np.float32)
 
 
 def _episode(
@@ -356,17 +348,11 @@ def warm_start(
     records.append(_record(0, 1.0, data, data, losses))
     for k in range(1, bc["dagger_rounds"] + 1):
         beta = bc["beta"] ** k
-        actor = _Actor(
-            model.policy,
-            venv.obs_rms.mean if venv.norm_obs else np.zeros(data.obs.shape[1]),
-            venv.obs_rms.var if venv.norm_obs else np.ones(data.obs.shape[1]),
-            dict(config.get("normalize") or {}),
-        )
         new = collect(
             config,
             bc,
             _seeds(seed, k, bc["dagger_episodes"]),
-            actor=actor,
+            actor=_Actor(model.policy, venv),
             beta=beta,
             workers=workers,
             desc=f"DAgger round {k}",

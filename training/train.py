@@ -474,7 +474,7 @@ def train(
             load_initial_weights(model, venv, config["init_from"])
         start = time.perf_counter()
         callback = CallbackList(callbacks)
-        warmup = int(config.get("critic_warmup") or 0)
+        warmup = int(config["critic_warmup"])
         if warmup > 0:
             # The critic learns the policy it starts from before the actor moves: PPO's first
             # advantages then come from a critic of this policy, not of the one that made the
