@@ -155,7 +155,12 @@ def test_init_from_copies_weights_and_statistics_but_not_log_std(tmp_path):
         n_timesteps=128,
         overrides=[*SMALL, "n_envs=1", "ppo.policy_kwargs.log_std_init=-1.0"],
     )
-    source = train.train(config, tmp_path / "src", progress_bar=False, command=["test"]).run_dir
+    validate = torch.distributions.Distribution._validate_args
+    result = train.train(config, tmp_path / "src", progress_bar=False, command=["test"])
+    # the argument checks train() switches off are as they were; the time split is a split
+    assert torch.distributions.Distribution._validate_args == validate
+    assert 0.0 < result.collect_seconds < result.wall_seconds
+    source = result.run_dir
     config = train.resolve_config(
         A_ID,
         seed=2,

@@ -145,6 +145,16 @@ def test_tiny_benchmark_runs_and_prints_ratios(capsys):
     ppo = result["scenarios"]["A"]["ppo"]
     assert ppo["n_envs"] == 2 and ppo["timesteps"] == 64
     assert all(v > 0.0 for v in ppo["steps_per_s"].values()) and "PPO steps/s (rdcbf)" in out
+    for shield, rate in ppo["steps_per_s"].items():
+        # the split is of the fastest run: its two parts add up to its time per step
+        split = ppo["split_us_per_step"][shield]
+        assert split["collect"] > 0.0 and split["update"] > 0.0
+        assert split["collect"] + split["update"] == pytest.approx(1e6 / rate, rel=1e-6)
+        c = ppo["concurrency"][shield]
+        assert c["shield"] == shield and c["alone_step_p50_us"] > 0.0
+        assert c["slowdown"] == pytest.approx(c["concurrent_step_p50_us"] / c["alone_step_p50_us"])
+        assert math.isfinite(c["physics_slowdown"]) and c["physics_slowdown"] > 0.0
+    assert "2 at once" in out
     s = result["scenarios"]["A"]
     for v in s["env_steps_per_s"].values():
         assert math.isfinite(v) and v > 0.0

@@ -170,6 +170,11 @@ def test_callback_writes_the_safety_keys_to_tensorboard(tiny_run):
     assert len(progress) == 2  # 256 steps = two rollouts of 2 x 64
     summary = yaml.safe_load((tiny_run / "train_summary.json").read_text())
     assert summary["timesteps"] == 256 and summary["steps_per_second"] > 0
+    # the wall time split into collecting the two rollouts and the rest (updates, logging)
+    assert 0.0 < summary["collect_seconds"] < summary["wall_seconds"]
+    assert summary["collect_seconds"] + summary["update_seconds"] == pytest.approx(
+        summary["wall_seconds"]
+    )
 
 
 @pytest.fixture(scope="module")

@@ -18,6 +18,9 @@ filter step against the same RDCBF QP written the way a Python user would write 
 With ``--ppo-steps N`` it also measures **PPO training throughput** (environment steps per
 wall-clock second of ``model.learn``, updates included) with the shipped hyperparameters and 2
 envs, unshielded and shielded, alternating, best of ``--repeats``; and the ratio of the two.
+Where that time goes is reported with it: the wall time per step spent collecting rollouts and
+in the rest of ``learn`` (PPO's updates), and how much one env step slows down when two
+processes step envs at once (:func:`measure_concurrency`), the floor of a 2-env rollout.
 
 The result is printed as ratios, with the machine described, and optionally written as JSON.
 """
@@ -51,6 +54,7 @@ __all__ = [
     "LoggedStep",
     "log_states",
     "main",
+    "measure_concurrency",
     "measure_env_rate",
     "measure_ppo_rates",
     "run_benchmark",
@@ -136,25 +140,60 @@ def measure_ppo_rate(
     config["checkpoint_freq"] = 0
     with tempfile.TemporaryDirectory(prefix="ppo_rate_") as tmp:
         result = train(config, Path(tmp) / "run", progress_bar=False, command=["benchmark"])
+    per_step = 1e6 / result.timesteps if result.timesteps > 0 else math.nan
     return {
         "shield": shield_label(shield),
         "n_envs": int(config["n_envs"]),
         "timesteps": result.timesteps,
         "wall_seconds": result.wall_seconds,
         "steps_per_s": result.steps_per_second,
+        # µs of wall time per environment step: collecting the rollouts (the env processes'
+        # steps, the pipes, the policy's forward pass) and the rest (PPO's updates, logging)
+        "collect_us_per_step": result.collect_seconds * per_step,
+        "update_us_per_step": (result.wall_seconds - result.collect_seconds) * per_step,
+    }
+
+
+def measure_concurrency(
+    env_id: str, shield: str | None, steps: int = 1000, seed: int = 0
+) -> dict[str, Any]:
+    """:func:`measure_env_rate` in one process, then in two processes at once (what
+    SubprocVecEnv's 2 envs do on 2 cores): how much one env step slows down when both cores
+    step an env. ``slowdown`` is the mean of the two concurrent step medians over the lone one;
+    the same for the physics alone (``physics_slowdown``)."""
+    from training.executor import Job, run_jobs
+
+    alone = measure_env_rate(env_id, shield, steps, seed)
+    jobs = [Job(args=(env_id, shield, steps, seed + k)) for k in range(2)]
+    batch = run_jobs(measure_env_rate, jobs, workers=2, desc="concurrent envs", progress=False)
+    batch.raise_failures()
+    both = batch.done
+    step = float(np.mean([r["env_step_p50_us"] for r in both]))
+    physics = float(np.mean([r["physics_p50_us"] for r in both]))
+    return {
+        "shield": shield_label(shield),
+        "alone_step_p50_us": alone["env_step_p50_us"],
+        "concurrent_step_p50_us": step,
+        "slowdown": step / alone["env_step_p50_us"],
+        "alone_physics_p50_us": alone["physics_p50_us"],
+        "concurrent_physics_p50_us": physics,
+        "physics_slowdown": physics / alone["physics_p50_us"],
     }
 
 
 def measure_ppo_rates(
-    env_id: str, timesteps: int, repeats: int = 1, seed: int = 0
+    env_id: str, timesteps: int, repeats: int = 1, seed: int = 0, env_steps: int = 1000
 ) -> dict[str, Any]:
     """:func:`measure_ppo_rate` unshielded and with ``rdcbf``, alternating, best of
-    ``repeats``; ``shielded_over_unshielded`` is the ratio of the two bests."""
+    ``repeats``; ``shielded_over_unshielded`` is the ratio of the two bests; then
+    :func:`measure_concurrency` of ``env_steps`` steps for each."""
     runs: dict[str, list[float]] = {"none": [], "rdcbf": []}
+    details: list[dict[str, Any]] = []
     n_envs = 0
     for _ in range(repeats):
         for shield in (None, "rdcbf"):
             r = measure_ppo_rate(env_id, shield, timesteps, seed)
+            details.append(r)
             runs[r["shield"]].append(r["steps_per_s"])
             n_envs = r["n_envs"]
     best = {k: max(v) for k, v in runs.items()}
@@ -164,7 +203,19 @@ def measure_ppo_rates(
         "steps_per_s": best,
         "steps_per_s_all": runs,
         "shielded_over_unshielded": best["rdcbf"] / best["none"],
+        # where the time of the fastest run of each went, µs per environment step
+        "split_us_per_step": {k: _split(details, k) for k in runs},
+        "concurrency": {
+            k: measure_concurrency(env_id, None if k == "none" else k, env_steps, seed)
+            for k in runs
+        },
     }
+
+
+def _split(details: Sequence[Mapping[str, Any]], shield: str) -> dict[str, float]:
+    """``{"collect", "update"}`` µs per step of the fastest of ``shield``'s runs."""
+    best = max((r for r in details if r["shield"] == shield), key=lambda r: r["steps_per_s"])
+    return {"collect": best["collect_us_per_step"], "update": best["update_us_per_step"]}
 
 
 # --------------------------------------------------------------------------------- logging
@@ -388,7 +439,9 @@ def run_benchmark(
             "filters": compare_filters(env_id, log, shield_params, repeats),
         }
         if ppo_steps > 0:
-            out["scenarios"][name]["ppo"] = measure_ppo_rates(env_id, ppo_steps, repeats, seed)
+            out["scenarios"][name]["ppo"] = measure_ppo_rates(
+                env_id, ppo_steps, repeats, seed, env_steps
+            )
     return out
 
 
@@ -450,19 +503,32 @@ def format_benchmark(result: Mapping[str, Any]) -> str:
         lines += [
             "",
             "| scenario | PPO steps | envs | PPO steps/s (none) | PPO steps/s (rdcbf) "
-            "| rdcbf / none |",
-            "|---|---:|---:|---:|---:|---:|",
+            "| rdcbf / none | collect + update [µs/step] (none) "
+            "| collect + update [µs/step] (rdcbf) | env step alone -> 2 at once [µs] (none) "
+            "| env step alone -> 2 at once [µs] (rdcbf) |",
+            "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
         ]
         for name, p in ppo.items():
             r = p["steps_per_s"]
+            sp, cc = p["split_us_per_step"], p["concurrency"]
+            cells = [f"{sp[k]['collect']:.0f} + {sp[k]['update']:.0f}" for k in ("none", "rdcbf")]
+            cells += [
+                f"{cc[k]['alone_step_p50_us']:.0f} -> {cc[k]['concurrent_step_p50_us']:.0f} "
+                f"(x{cc[k]['slowdown']:.2f})"
+                for k in ("none", "rdcbf")
+            ]
             lines.append(
                 f"| {name} | {p['timesteps']} | {p['n_envs']} | {r['none']:.0f} | {r['rdcbf']:.0f} "
-                f"| {p['shielded_over_unshielded']:.2f} |"
+                f"| {p['shielded_over_unshielded']:.2f} | " + " | ".join(cells) + " |"
             )
         lines += [
             "",
             "PPO steps/s: environment steps over the wall time of model.learn (rollouts and "
-            "updates), the shipped hyperparameters, best of the repeats.",
+            "updates), the shipped hyperparameters, best of the repeats. collect + update: "
+            "that run's wall time per environment step collecting rollouts (env processes, "
+            "pipes, the policy's forward pass) and in the rest of learn (PPO's updates, "
+            "logging). env step alone -> 2 at once: the median env.step (GoalPlanner driving) "
+            "in one process, then in each of two processes stepping at the same time.",
         ]
     return "\n".join(lines)
 

@@ -24,13 +24,38 @@ Episode-level keys are written only for rollouts in which at least one episode e
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
 from training.tally import SafetyTally
 
-__all__ = ["SafetyMetricsCallback"]
+__all__ = ["PhaseTimer", "SafetyMetricsCallback"]
+
+
+class PhaseTimer(BaseCallback):
+    """Wall-clock seconds PPO spends collecting rollouts (``collect_seconds``, from each
+    rollout's start to its end); the rest of ``learn`` is the update, logging and callbacks.
+    Over several ``learn`` calls the time adds up."""
+
+    def __init__(self) -> None:
+        super().__init__(0)
+        self.collect_seconds = 0.0
+        self.rollouts = 0
+        self._start: float | None = None
+
+    def _on_rollout_start(self) -> None:
+        self._start = time.perf_counter()
+
+    def _on_rollout_end(self) -> None:
+        if self._start is not None:
+            self.collect_seconds += time.perf_counter() - self._start
+            self.rollouts += 1
+            self._start = None
+
+    def _on_step(self) -> bool:
+        return True
 
 
 class SafetyMetricsCallback(BaseCallback):

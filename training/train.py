@@ -31,6 +31,7 @@ from __future__ import annotations
 import argparse
 import copy
 import json
+import math
 import shlex
 import sys
 import time
@@ -52,7 +53,7 @@ from stable_baselines3.common.utils import set_random_seed
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecNormalize
 
 from training.bc import check_bc, warm_start
-from training.callbacks import SafetyMetricsCallback
+from training.callbacks import PhaseTimer, SafetyMetricsCallback
 from training.common import (
     APPROACH_ID,
     PENALTY_MODES,
@@ -387,6 +388,8 @@ class TrainResult:
     vecnormalize_path: Path
     timesteps: int
     wall_seconds: float
+    #: Of ``wall_seconds``, the time spent collecting rollouts (the rest: updates, logging).
+    collect_seconds: float = math.nan
 
     @property
     def steps_per_second(self) -> float:
@@ -438,6 +441,11 @@ def train(
     torch.set_num_threads(int(config.get("torch_threads") or 1))
     kwargs = ppo_kwargs(config)
     policy = kwargs.pop("policy")
+    # torch.distributions checks every Normal's arguments by default: about a third of the
+    # batch-of-n_envs forward pass of each collected step, for arguments the policy makes
+    # finite by construction (the results are the same with or without the checks).
+    validate = torch.distributions.Distribution._validate_args
+    torch.distributions.Distribution.set_default_validate_args(False)
     venv = build_vec_env(config, run / "monitor")
     try:
         venv = VecNormalize(venv, gamma=float(kwargs.get("gamma", 0.99)), **config["normalize"])
@@ -459,7 +467,8 @@ def train(
                 (run / "bc" / name).write_bytes((run / name).read_bytes())
             with open(run / "bc" / "bc.json", "w", encoding="utf-8") as f:
                 json.dump(finite_or_null({"seconds": bc_seconds, "rounds": bc_rounds}), f, indent=2)
-        callbacks = [SafetyMetricsCallback()]
+        timer = PhaseTimer()
+        callbacks = [SafetyMetricsCallback(), timer]
         ckpt = int(config.get("checkpoint_freq") or 0)
         if ckpt > 0:
             callbacks.append(
@@ -474,6 +483,7 @@ def train(
             load_initial_weights(model, venv, config["init_from"])
         start = time.perf_counter()
         callback = CallbackList(callbacks)
+
         warmup = int(config["critic_warmup"])
         if warmup > 0:
             # The critic learns the policy it starts from before the actor moves: PPO's first
@@ -504,6 +514,10 @@ def train(
             "timesteps": int(model.num_timesteps),
             "wall_seconds": wall,
             "steps_per_second": model.num_timesteps / wall if wall > 0 else None,
+            # Where the wall time went: collecting rollouts, and the rest (PPO's updates,
+            # logging, checkpoints).
+            "collect_seconds": timer.collect_seconds,
+            "update_seconds": wall - timer.collect_seconds,
             "shield_stats": summaries if any(s is not None for s in summaries) else None,
             "bc": bc_rounds,
         }
@@ -511,7 +525,10 @@ def train(
             json.dump(finite_or_null(summary), f, indent=2)
     finally:
         venv.close()
-    return TrainResult(run, model_path, vecnorm_path, int(model.num_timesteps), wall)
+        torch.distributions.Distribution.set_default_validate_args(validate)
+    return TrainResult(
+        run, model_path, vecnorm_path, int(model.num_timesteps), wall, timer.collect_seconds
+    )
 
 
 def _actor_parameters(policy: Any) -> list[torch.nn.Parameter]:
