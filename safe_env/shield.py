@@ -299,7 +299,8 @@ def _check_action(action: Any, n: int) -> np.ndarray:
         raise InvalidInputError(f"action must be a numeric array of shape ({n},)") from err
     if a.shape != (n,):
         raise InvalidInputError(f"action must have shape ({n},), got shape {a.shape}")
-    if not np.all(np.isfinite(a)):
+    # a . a is finite when every entry is (the full check only when it is not)
+    if not math.isfinite(a @ a) and not np.isfinite(a).all():
         raise InvalidInputError(f"action must be finite, got {a.tolist()}")
     return a
 
