@@ -154,6 +154,43 @@ def test_replay_command_of_the_report_runs(cli_run, standin, capsys, tmp_path):
     assert record["min_distance"] == pytest.approx(float(listed["min_distance"]), abs=1e-12)
 
 
+def test_replay_detail_prints_every_step_of_the_window(standin, capsys):
+    record = sb.main(["--replay", "hard", "0", "rdcbf", "--max-steps", "12", "--detail", "3:5"])
+    printed = capsys.readouterr().out
+    assert record["steps"] == 12
+    lines = printed.splitlines()
+    head = next(k for k, line in enumerate(lines) if line.split()[:2] == ["step", "status"])
+    rows = lines[head + 1 :]
+    assert [int(r.split()[0]) for r in rows] == [3, 4, 5]
+    for row in rows:
+        # status and what the backup check did, a closest pair of MuJoCo's, base (x, y) and
+        # both commands
+        assert row.split()[1] in {"solved", "fallback", "relaxed", "braking", "backup"}
+        assert row.split()[2] in {
+            "not_checked",
+            "qp_verified",
+            "qp_unverified",
+            "escape",
+            "escape_unverified",
+        }
+        assert "/" in row and row.count("(") == 3
+
+
+def test_detail_arguments_are_checked(standin):
+    for bad, match in (
+        ("5", "FIRST:LAST"),
+        ("a:b", "FIRST:LAST"),
+        ("6:2", "1 <= FIRST <= LAST"),
+        ("0:3", "1 <= FIRST <= LAST"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            sb.parse_detail(bad)
+        with pytest.raises(SystemExit):
+            sb.main(["--replay", "easy", "0", "rdcbf", "--detail", bad])
+    with pytest.raises(SystemExit):
+        sb.main([*TINY, "--detail", "1:2"])
+
+
 def test_replay_with_a_video_at_tiny_size(standin, tmp_path, capsys):
     record = sb.main(
         ["--replay", "easy", "0", "rdcbf", "--max-steps", "6", "--video", str(tmp_path / "v.mp4")]

@@ -45,9 +45,11 @@ one table per tier, the worst episodes with their replay commands, failures),
 and ``episodes.jsonl`` (appended as episodes finish). Ctrl-C or a crash writes every file from
 the episodes already finished.
 
-``python -m training.safety_benchmark --replay TIER SEED VARIANT [--family F] [--video x.mp4]``
-reruns one episode, prints its per-step summary (shield statuses, collisions) and optionally
-renders it (``MUJOCO_GL=osmesa`` unless set).
+``python -m training.safety_benchmark --replay TIER SEED VARIANT [--family F] [--video x.mp4]
+[--detail FIRST:LAST]``
+reruns one episode, prints its per-step summary (shield statuses and what the backup check did,
+collisions), with ``--detail`` every step of a window (the closest pair, the base's position
+and commands), and optionally renders it (``MUJOCO_GL=osmesa`` unless set).
 """
 
 from __future__ import annotations
@@ -293,8 +295,11 @@ def replay_command(task: EpisodeTask, video: str | None = None) -> str:
 
 
 class StepRecorder(gymnasium.Wrapper):
-    """Logs every step for :func:`replay` (``status``, ``collided``, ``infeasible``, ``h_min``,
-    ``min_distance``); the episode's totals come from :func:`training.rollout.run_episode`."""
+    """Logs every step for :func:`replay` (``status``, ``backup``, ``collided``,
+    ``infeasible``, ``h_min``, ``min_distance``, ``pair``: the closest robot-obstacle pair
+    MuJoCo found, ``base``: the base's x, y after the step, ``u_nom`` / ``u_safe``: the base
+    part of the commands); the episode's totals come from
+    :func:`training.rollout.run_episode`."""
 
     def __init__(self, env: gymnasium.Env) -> None:
         super().__init__(env)
@@ -306,16 +311,28 @@ class StepRecorder(gymnasium.Wrapper):
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         obs, reward, terminated, truncated, info = self.env.step(action)
+        pair = info.get("closest_pair")
+        q, _ = self.env.unwrapped.robot_state()
         self.steps.append(
             {
                 "status": str(info.get("shield_status", "-")),
+                "backup": str(info.get("shield_backup", "-")),
                 "collided": float(info.get("cost", 0.0)) > 0.0,
                 "infeasible": is_infeasible(info),
                 "h_min": float(info.get("h_min", math.nan)),
                 "min_distance": float(info.get("min_distance", math.nan)),
+                "pair": "/".join(str(p) for p in pair) if pair else "",
+                "base": (float(q[0]), float(q[1])),
+                "u_nom": _base_part(info.get("u_nom")),
+                "u_safe": _base_part(info.get("u_safe")),
             }
         )
         return obs, reward, terminated, truncated, info
+
+
+def _base_part(u: Any) -> tuple[float, float] | None:
+    """The base's (x, y) part of a velocity command, None without one (unshielded)."""
+    return None if u is None else (float(u[0]), float(u[1]))
 
 
 def _base_record(task: EpisodeTask) -> dict[str, Any]:
@@ -963,15 +980,13 @@ def _nanmin(a: float, b: float) -> float:
 
 
 def step_segments(steps: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
-    """Runs of consecutive steps with the same (status, collided): ``first``, ``last`` (step
-    numbers from 1), ``status``, ``collided``, ``infeasible`` (steps), ``h_min``,
-    ``min_distance``."""
+    """Runs of consecutive steps with the same (status, backup, collided): ``first``, ``last``
+    (step numbers from 1), ``status``, ``backup``, ``collided``, ``infeasible`` (steps),
+    ``h_min``, ``min_distance``."""
     segments: list[dict[str, Any]] = []
+    key = ("status", "backup", "collided")
     for k, s in enumerate(steps, 1):
-        if segments and (segments[-1]["status"], segments[-1]["collided"]) == (
-            s["status"],
-            s["collided"],
-        ):
+        if segments and all(segments[-1][f] == s[f] for f in key):
             seg = segments[-1]
             seg["last"] = k
             seg["infeasible"] += int(s["infeasible"])
@@ -983,6 +998,7 @@ def step_segments(steps: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
                     "first": k,
                     "last": k,
                     "status": s["status"],
+                    "backup": s["backup"],
                     "collided": s["collided"],
                     "infeasible": int(s["infeasible"]),
                     "h_min": s["h_min"],
@@ -1003,14 +1019,47 @@ def format_replay(record: Mapping[str, Any], steps: Sequence[Mapping[str, Any]])
         f"min distance {record['min_distance']:.4f} m, h_min {record['h_min']:.4g}, "
         f"infeasible steps {record['infeasible_steps']}, backup steps {record['backup_steps']}",
         "",
-        f"{'steps':>11}  {'status':<10} {'contact':<8} {'infeas.':>7} {'h_min':>10} "
-        f"{'min dist':>9}",
+        f"{'steps':>11}  {'status':<10} {'backup':<17} {'contact':<8} {'infeas.':>7} "
+        f"{'h_min':>10} {'min dist':>9}",
     ]
     for seg in step_segments(steps):
         lines.append(
-            f"{seg['first']:>5}-{seg['last']:<5}  {seg['status']:<10} "
+            f"{seg['first']:>5}-{seg['last']:<5}  {seg['status']:<10} {seg['backup']:<17} "
             f"{'YES' if seg['collided'] else '-':<8} {seg['infeasible']:>7} "
             f"{seg['h_min']:>10.4g} {seg['min_distance']:>9.4f}"
+        )
+    return "\n".join(lines)
+
+
+def parse_detail(text: str) -> tuple[int, int]:
+    """``"FIRST:LAST"`` (step numbers from 1, both included) as a pair; ValueError naming
+    ``--detail`` otherwise."""
+    try:
+        first, last = (int(x) for x in text.split(":"))
+    except ValueError:
+        raise ValueError(f"--detail takes FIRST:LAST step numbers, got {text!r}") from None
+    if not 1 <= first <= last:
+        raise ValueError(f"--detail needs 1 <= FIRST <= LAST, got {text!r}")
+    return first, last
+
+
+def format_detail(steps: Sequence[Mapping[str, Any]], first: int, last: int) -> str:
+    """One line per step from ``first`` to ``last`` (numbers from 1): status, backup, contact,
+    h_min, min distance and its pair, the base's position and commands (x, y)."""
+
+    def xy(v: tuple[float, float] | None) -> str:
+        return "-" if v is None else f"({v[0]:+.2f}, {v[1]:+.2f})"
+
+    lines = [
+        f"{'step':>5}  {'status':<10} {'backup':<17} {'contact':<8} {'h_min':>10} "
+        f"{'min dist':>9}  {'closest pair':<28} {'base':<16} {'u_nom':<16} u_safe"
+    ]
+    for k in range(first, min(last, len(steps)) + 1):
+        s = steps[k - 1]
+        lines.append(
+            f"{k:>5}  {s['status']:<10} {s['backup']:<17} {'YES' if s['collided'] else '-':<8} "
+            f"{s['h_min']:>10.4g} {s['min_distance']:>9.4f}  {s['pair']:<28} "
+            f"{xy(s['base']):<16} {xy(s['u_nom']):<16} {xy(s['u_safe'])}"
         )
     return "\n".join(lines)
 
@@ -1019,13 +1068,18 @@ def replay(
     task: EpisodeTask,
     video: str | Path | None = None,
     generate: Callable[..., dict[str, Any]] | None = None,
+    detail: tuple[int, int] | None = None,
 ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
-    """Rerun one episode: print its per-step summary, optionally save its video; returns the
-    record and the per-step log."""
+    """Rerun one episode: print its per-step summary (and, with ``detail = (first, last)``,
+    every step of that window), optionally save its video; returns the record and the
+    per-step log."""
     gen = generate if generate is not None else load_generator()[0]
     scenario = gen(task.seed, difficulty=task.tier, family=task.family)
     record, steps = run_scenario(task, scenario, keep_steps=True)
     print(format_replay(record, steps))
+    if detail is not None:
+        print()
+        print(format_detail(steps, *detail))
     if video is not None:
         try:
             path = save_video(task, video, gen)
@@ -1081,6 +1135,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--replay", nargs=3, default=None, metavar=("TIER", "SEED", "VARIANT"), help="rerun one"
     )
     p.add_argument("--family", default=None, help="the family of the --replay episode")
+    p.add_argument(
+        "--detail",
+        default=None,
+        metavar="FIRST:LAST",
+        help="with --replay: print every step from FIRST to LAST (numbers from 1)",
+    )
     p.add_argument("--no-progress", action="store_true")
     add_executor_arguments(p)
     return p
@@ -1113,7 +1173,10 @@ def main(argv: Sequence[str] | None = None) -> Path | dict[str, Any]:
             task = EpisodeTask(
                 0, tier, seed, parse_variant(label), args.planner[0], args.family, args.max_steps
             )
-        else:
+            detail = parse_detail(args.detail) if args.detail is not None else None
+        elif args.detail is not None:
+            raise ValueError(f"--detail needs --replay, got --detail {args.detail}")
+        if args.replay is None:
             if args.scenarios < 1:
                 raise ValueError(f"--scenarios must be >= 1, got {args.scenarios}")
             check_workers(args.workers)
@@ -1132,7 +1195,7 @@ def main(argv: Sequence[str] | None = None) -> Path | dict[str, Any]:
     except ValueError as err:
         parser.error(str(err))
     if args.replay is not None:
-        record, _ = replay(task, args.video, generate)
+        record, _ = replay(task, args.video, generate, detail)
         return record
     tasks = build_tasks(
         list(dict.fromkeys(args.tiers)),
