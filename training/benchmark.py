@@ -188,15 +188,16 @@ def measure_ppo_rates(
     ``repeats``; ``shielded_over_unshielded`` is the ratio of the two bests; then
     :func:`measure_concurrency` of ``env_steps`` steps for each."""
     runs: dict[str, list[float]] = {"none": [], "rdcbf": []}
-    details: list[dict[str, Any]] = []
+    fastest: dict[str, dict[str, Any]] = {}
     n_envs = 0
     for _ in range(repeats):
         for shield in (None, "rdcbf"):
             r = measure_ppo_rate(env_id, shield, timesteps, seed)
-            details.append(r)
             runs[r["shield"]].append(r["steps_per_s"])
+            if r["shield"] not in fastest or r["steps_per_s"] > fastest[r["shield"]]["steps_per_s"]:
+                fastest[r["shield"]] = r
             n_envs = r["n_envs"]
-    best = {k: max(v) for k, v in runs.items()}
+    best = {k: r["steps_per_s"] for k, r in fastest.items()}
     return {
         "timesteps": timesteps,
         "n_envs": n_envs,
@@ -204,18 +205,15 @@ def measure_ppo_rates(
         "steps_per_s_all": runs,
         "shielded_over_unshielded": best["rdcbf"] / best["none"],
         # where the time of the fastest run of each went, µs per environment step
-        "split_us_per_step": {k: _split(details, k) for k in runs},
+        "split_us_per_step": {
+            k: {"collect": r["collect_us_per_step"], "update": r["update_us_per_step"]}
+            for k, r in fastest.items()
+        },
         "concurrency": {
             k: measure_concurrency(env_id, None if k == "none" else k, env_steps, seed)
             for k in runs
         },
     }
-
-
-def _split(details: Sequence[Mapping[str, Any]], shield: str) -> dict[str, float]:
-    """``{"collect", "update"}`` µs per step of the fastest of ``shield``'s runs."""
-    best = max((r for r in details if r["shield"] == shield), key=lambda r: r["steps_per_s"])
-    return {"collect": best["collect_us_per_step"], "update": best["update_us_per_step"]}
 
 
 # --------------------------------------------------------------------------------- logging

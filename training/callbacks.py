@@ -42,7 +42,6 @@ class PhaseTimer(BaseCallback):
     def __init__(self) -> None:
         super().__init__(0)
         self.collect_seconds = 0.0
-        self.rollouts = 0
         self._start: float | None = None
 
     def _on_rollout_start(self) -> None:
@@ -51,7 +50,6 @@ class PhaseTimer(BaseCallback):
     def _on_rollout_end(self) -> None:
         if self._start is not None:
             self.collect_seconds += time.perf_counter() - self._start
-            self.rollouts += 1
             self._start = None
 
     def _on_step(self) -> bool:
