@@ -7,6 +7,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
+    "BACKUP_USES",
     "AabbCull",
     "Apf",
     "DisturbanceObserver",
@@ -26,6 +27,7 @@ __all__ = [
 ]
 
 __version__: str
+BACKUP_USES: tuple[str, ...]
 
 _F = NDArray[np.float64]
 

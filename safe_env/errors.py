@@ -7,6 +7,11 @@ code (gymnasium's checkers, argument parsing) treats them as bad input.
 
 from __future__ import annotations
 
+import math
+from typing import Any
+
+import numpy as np
+
 __all__ = [
     "InfeasibleError",
     "InvalidInputError",
@@ -15,6 +20,7 @@ __all__ = [
     "ParameterError",
     "RdcbfError",
     "SolverError",
+    "check_action",
 ]
 
 
@@ -45,3 +51,21 @@ class SolverError(RdcbfError):
 class NoRouteError(RdcbfError):
     """The route planner found no route to the goal that keeps its clearance from the static
     obstacles (the message names the start, the goal and the clearance)."""
+
+
+def check_action(action: Any, n: int) -> np.ndarray:
+    """``action`` as a finite float64 vector of length ``n``, else :class:`InvalidInputError`
+    (a ``ValueError``) naming what is wrong. The env's ``step`` and the shield share it."""
+    try:
+        a = np.asarray(action, dtype=np.float64)
+    except (TypeError, ValueError) as err:
+        raise InvalidInputError(
+            f"action must be a numeric array of shape ({n},), got {action!r}"
+        ) from err
+    if a.shape != (n,):
+        raise InvalidInputError(f"action must have shape ({n},), got shape {a.shape}")
+    # a . a is finite when every entry is (the full check only when it is not: a NaN, an
+    # infinity, or entries so large that the sum of squares overflows)
+    if not math.isfinite(a @ a) and not np.isfinite(a).all():
+        raise InvalidInputError(f"action must be finite, got {a.tolist()}")
+    return a

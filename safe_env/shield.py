@@ -38,7 +38,7 @@ import numpy as np
 from gymnasium.utils import EzPickle
 
 from safe_env import _rdcbf
-from safe_env.errors import InvalidInputError
+from safe_env.errors import InvalidInputError, check_action
 from safe_env.filter import VARIANTS, make_filter, make_params, obstacles_from_states
 from safe_env.scenario import Scenario
 
@@ -291,20 +291,6 @@ class Shield:
         return np.asarray(u_safe), report
 
 
-def _check_action(action: Any, n: int) -> np.ndarray:
-    """``action`` as a finite float64 vector of length ``n``, else InvalidInputError."""
-    try:
-        a = np.asarray(action, dtype=np.float64)
-    except (TypeError, ValueError) as err:
-        raise InvalidInputError(f"action must be a numeric array of shape ({n},)") from err
-    if a.shape != (n,):
-        raise InvalidInputError(f"action must have shape ({n},), got shape {a.shape}")
-    # a . a is finite when every entry is (the full check only when it is not)
-    if not math.isfinite(a @ a) and not np.isfinite(a).all():
-        raise InvalidInputError(f"action must be finite, got {a.tolist()}")
-    return a
-
-
 class ShieldWrapper(gymnasium.Wrapper, EzPickle):
     """Filters every action through the RDCBF safety filter (a :class:`Shield` around the
     wrapped env's base).
@@ -365,7 +351,7 @@ class ShieldWrapper(gymnasium.Wrapper, EzPickle):
         """``(u_nom, u_safe, report)`` for ``action`` in the current state (no env step);
         ``dt`` as for :meth:`Shield.filter_velocity`."""
         base = self.env.unwrapped
-        a = _check_action(action, base.action_space.shape[0])
+        a = check_action(action, base.action_space.shape[0])
         u_nom = base.action_to_velocity(a)
         u_safe, report = self.core.filter_velocity(u_nom, dt)
         return u_nom, u_safe, report

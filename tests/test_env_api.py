@@ -14,6 +14,7 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import safe_env
 from safe_env.envs import ENV_IDS, register_envs
+from safe_env.errors import InvalidInputError
 
 IDS = list(ENV_IDS)
 
@@ -172,13 +173,18 @@ def test_render_rgb_array(camera):
     ],
 )
 def test_bad_actions_raise_value_error(action, message):
-    env = gymnasium.make(IDS[0])
+    """The env and the shield in front of it reject bad actions alike (one checker), with an
+    InvalidInputError that is also a ValueError."""
+    env = gymnasium.make(IDS[0], shield="rdcbf")
     try:
         env.reset(seed=0)
-        with pytest.raises(ValueError, match=message):
+        with pytest.raises(InvalidInputError, match=message):
             env.unwrapped.step(action)
+        with pytest.raises(InvalidInputError, match=message):
+            env.step(action)
     finally:
         env.close()
+    assert issubclass(InvalidInputError, ValueError)
 
 
 def test_constructor_argument_errors():

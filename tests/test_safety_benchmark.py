@@ -16,6 +16,7 @@ import pytest
 import yaml
 
 import training  # noqa: F401  (hides triton from torch under OSMesa: see training/__init__)
+from safe_env import _rdcbf
 from training import safety_benchmark as sb
 
 SCENARIO_A = Path(__file__).resolve().parents[1] / "safe_env" / "scenarios" / "scenario_a.yaml"
@@ -166,13 +167,7 @@ def test_replay_detail_prints_every_step_of_the_window(standin, capsys):
         # status and what the backup check did, a closest pair of MuJoCo's, base (x, y) and
         # both commands
         assert row.split()[1] in {"solved", "fallback", "relaxed", "braking", "backup"}
-        assert row.split()[2] in {
-            "not_checked",
-            "qp_verified",
-            "qp_unverified",
-            "escape",
-            "escape_unverified",
-        }
+        assert row.split()[2] in _rdcbf.BACKUP_USES
         assert "/" in row and row.count("(") == 3
 
 

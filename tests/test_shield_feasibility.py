@@ -15,7 +15,7 @@ from safe_env.filter import make_filter, make_params
 from safe_env.planners import GoalPlanner
 
 STATUSES = {"solved", "fallback", "relaxed", "braking", "backup"}
-BACKUP_USES = {"not_checked", "qp_verified", "qp_unverified", "escape", "escape_unverified"}
+BACKUP_USES = set(_rdcbf.BACKUP_USES)
 
 
 def _filters(env, **params):

@@ -23,6 +23,7 @@ from safe_env.envs.obstacles import (
     rotations,
     shield_shape,
 )
+from safe_env.errors import check_action
 from safe_env.robot_model import ROBOT_XML, RobotDescription, extract_robot
 from safe_env.scenario import Scenario, load_scenario
 
@@ -776,25 +777,10 @@ class MobileManipulatorEnv(MujocoEnv, utils.EzPickle):
             "is_success": False,
         }
 
-    def _validate_action(self, action: Any) -> FloatArray:
-        try:
-            a = np.asarray(action, dtype=np.float64)
-        except (TypeError, ValueError) as err:
-            raise ValueError(
-                f"action must be a numeric array of shape (8,), got {action!r}"
-            ) from err
-        if a.shape != (N_DOF,):
-            raise ValueError(f"action must have shape ({N_DOF},), got shape {a.shape}")
-        # a . a is finite when every entry is (the full check only when it is not: a NaN, an
-        # infinity, or entries so large that the sum of squares overflows)
-        if not math.isfinite(a @ a) and not np.isfinite(a).all():
-            raise ValueError(f"action must be finite, got {a.tolist()}")
-        return a
-
     def step(
         self, action: NDArray[np.floating]
     ) -> tuple[NDArray[np.float32], float, bool, bool, dict[str, Any]]:
-        a = self._validate_action(action)
+        a = check_action(action, N_DOF)
         u = self.action_to_velocity(a)
         m, d = self.model, self.data
         dist = self.scenario.disturbance

@@ -10,7 +10,7 @@ use pyo3::types::{PyDict, PyList, PyTuple};
 use std::sync::Arc;
 use std::time::Instant;
 
-use rdcbf::filter::{Filter, Limits, Outcome, Report};
+use rdcbf::filter::{BackupUse, Filter, Limits, Outcome, Report};
 use rdcbf::kinematics::RobotModel;
 use rdcbf::math::{Real, VectorN, NDOF};
 use rdcbf::observer::DisturbanceObserver;
@@ -674,6 +674,9 @@ impl PyObserver {
 
 /// Registers the filter classes.
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    // The names `Report.backup` takes, defined once (in the core).
+    let uses = PyTuple::new(m.py(), BackupUse::ALL.map(BackupUse::name))?;
+    m.add("BACKUP_USES", uses)?;
     m.add_class::<PyReport>()?;
     m.add_class::<PyFilter>()?;
     m.add_class::<PyFilterBatch>()?;

@@ -94,6 +94,15 @@ pub enum BackupUse {
 }
 
 impl BackupUse {
+    /// Every kind, in the order of the declaration.
+    pub const ALL: [BackupUse; 5] = [
+        BackupUse::NotChecked,
+        BackupUse::QpVerified,
+        BackupUse::QpUnverified,
+        BackupUse::Escape,
+        BackupUse::EscapeUnverified,
+    ];
+
     /// The lower-case name (`"not_checked"`, `"qp_verified"`, ...).
     pub fn name(self) -> &'static str {
         match self {
@@ -932,6 +941,21 @@ fn push_row(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn every_backup_use_has_its_own_name() {
+        let names: Vec<&str> = BackupUse::ALL.iter().map(|u| u.name()).collect();
+        let mut unique = names.clone();
+        unique.sort_unstable();
+        unique.dedup();
+        assert_eq!(unique.len(), names.len());
+        let escaped: Vec<&str> = BackupUse::ALL
+            .iter()
+            .filter(|u| u.escaped())
+            .map(|u| u.name())
+            .collect();
+        assert_eq!(escaped, ["escape", "escape_unverified"]);
+    }
 
     #[test]
     fn side_first_keeps_the_order_and_puts_reversals_last() {
