@@ -178,6 +178,9 @@ MIN_MEET_TIME = 0.3
 #: Draws per obstacle before it is left out, and per scenario before giving up.
 OBSTACLE_ATTEMPTS = 40
 SCENARIO_ATTEMPTS = 20
+#: With a scaled ``obstacle_speed`` the start rule reaches farther: this many times the
+#: attempts.
+SPEED_ATTEMPTS_FACTOR = 10
 
 
 @dataclass(frozen=True)
@@ -517,11 +520,14 @@ def static_path_exists(scenario: Scenario | Mapping[str, Any]) -> bool:
 # ------------------------------------------------------------------------------------ rules
 
 
-def _obstacle_violation(o: Obstacle, p0: FloatArray, sc: Scenario) -> str | None:
+def _obstacle_violation(
+    o: Obstacle, p0: FloatArray, sc: Scenario, speed_limit: float = 1.0
+) -> str | None:
     robot = robot_envelope()
     speed = peak_speed(o, sc.obstacle_speed)
-    if speed >= robot.base_speed:
-        return f"{o.name}: peak speed {speed:.3f} m/s is not below the base's {robot.base_speed}"
+    limit = robot.base_speed * speed_limit
+    if speed >= limit:
+        return f"{o.name}: peak speed {speed:.3f} m/s is not below {limit:g} m/s"
     fp = _footprint(o, p0)
     need = robot.radius + START_CLEARANCE + speed * START_WINDOW
     gap = float(_distance(sc.start[None, :], fp)[0])
@@ -540,14 +546,18 @@ def _obstacle_violation(o: Obstacle, p0: FloatArray, sc: Scenario) -> str | None
     return None
 
 
-def check_scenario(scenario: Scenario | Mapping[str, Any]) -> list[str]:
-    """The generator's rules (module docstring) a scenario violates; empty when it meets them."""
+def check_scenario(scenario: Scenario | Mapping[str, Any], speed_limit: float = 1.0) -> list[str]:
+    """The generator's rules (module docstring) a scenario violates; empty when it meets them.
+
+    ``speed_limit`` scales rule 1's limit (the base's speed): the stress scenarios of
+    ``generate_scenario(..., obstacle_speed=k)`` are checked with ``k``.
+    """
     sc = load_scenario(scenario)
     out = []
     if len(sc.obstacles) > MAX_OBSTACLES:
         out.append(f"{len(sc.obstacles)} obstacles, more than {MAX_OBSTACLES}")
     for o, p0 in zip(sc.obstacles, _positions_at_start(sc), strict=True):
-        problem = _obstacle_violation(o, p0, sc)
+        problem = _obstacle_violation(o, p0, sc, speed_limit)
         if problem is not None:
             out.append(problem)
     if not static_path_exists(sc):
@@ -951,32 +961,57 @@ def _check_arguments(seed: Any, difficulty: Any, family: Any) -> None:
         raise ValueError(f"family must be one of {FAMILIES} or None, got {family!r}")
 
 
+def _check_obstacle_speed(value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
+        raise ValueError(f"obstacle_speed must be a positive number, got {value!r}")
+    speed = float(value)
+    if not (math.isfinite(speed) and speed > 0.0):
+        raise ValueError(f"obstacle_speed must be a positive number, got {value!r}")
+    return speed
+
+
 def _stream(seed: int, *names: str) -> np.random.Generator:
     codes = [zlib.crc32(n.encode("utf-8")) for n in ("safe_env.generator", *names)]
     return np.random.default_rng(np.random.SeedSequence([int(seed), *codes]))
 
 
-def generate_scenario(seed: int, difficulty: str = "easy", family: str | None = None) -> dict:
+def generate_scenario(
+    seed: int,
+    difficulty: str = "easy",
+    family: str | None = None,
+    *,
+    obstacle_speed: float = 1.0,
+) -> dict:
     """A seeded scenario dict (see the module docstring for the families, tiers and rules).
 
     Args:
         seed: Non-negative integer; with ``difficulty`` and ``family`` it fixes the result.
         difficulty: One of :data:`DIFFICULTIES`.
         family: One of :data:`FAMILIES`, or None to draw it from the seed.
+        obstacle_speed: The scenario's ``obstacle_speed``, a stress test of the shield beyond
+            the tiers (1: the generator's scenarios). Constant-velocity obstacles keep where and
+            when they meet the robot. Above 1 the tier's speeds are scaled past rule 1 on
+            purpose (peak speeds up to ``obstacle_speed`` times the base limit); the other
+            rules hold at the scaled speeds (layouts that break them are drawn again).
 
     Returns:
         A scenario mapping for ``gymnasium.make(id, scenario=...)`` or :func:`load_scenario`,
-        named ``gen-<difficulty>-<family>-<seed>``.
+        named ``gen-<difficulty>-<family>-<seed>`` (followed by ``-x<obstacle_speed>`` when it
+        is not 1).
 
     Raises:
         ValueError: naming the bad argument and its value.
     """
     _check_arguments(seed, difficulty, family)
+    speed = _check_obstacle_speed(obstacle_speed)
     if family is None:
         family = FAMILIES[int(_stream(seed, difficulty, "family").integers(len(FAMILIES)))]
     rng = _stream(seed, difficulty, family)
     tier = TIERS[difficulty]
-    for _ in range(SCENARIO_ATTEMPTS):
+    suffix = "" if speed == 1.0 else f"-x{speed:g}"
+    # Scaled speeds widen the start rule's reach, so more layouts are drawn again.
+    attempts = SCENARIO_ATTEMPTS if speed == 1.0 else SCENARIO_ATTEMPTS * SPEED_ATTEMPTS_FACTOR
+    for _ in range(attempts):
         b = _Builder(rng, difficulty)
         n_moving = int(rng.integers(tier.moving[0], tier.moving[1] + 1))
         n_static = int(rng.integers(tier.static[0], tier.static[1] + 1))
@@ -991,7 +1026,7 @@ def generate_scenario(seed: int, difficulty: str = "easy", family: str | None = 
             b.traffic(family, n_moving)
         moving = sum(1 for o in b.obstacles if "motion" in o)
         data = {
-            "name": f"gen-{difficulty}-{family}-{int(seed)}",
+            "name": f"gen-{difficulty}-{family}-{int(seed)}{suffix}",
             "description": (
                 f"Generated: {family}, {difficulty}, seed {int(seed)}; {moving} moving and "
                 f"{len(b.obstacles) - moving} static obstacles between start and goal "
@@ -1001,7 +1036,9 @@ def generate_scenario(seed: int, difficulty: str = "easy", family: str | None = 
             "obstacles": b.obstacles,
             **b.uncertainty(),
         }
-        if not check_scenario(data):
+        if speed != 1.0:
+            data["obstacle_speed"] = speed
+        if not check_scenario(data, speed_limit=max(1.0, speed)):
             return data
     raise RuntimeError(  # pragma: no cover (never seen: per-obstacle draws are checked)
         f"no scenario meeting the rules for seed {seed}, {difficulty}, {family}"

@@ -123,6 +123,9 @@ def _trajectories(sc) -> ObstacleTrajectories:
         ({"seed": -1}, "seed must be a non-negative integer, got -1"),
         ({"seed": 1.5}, "seed must be a non-negative integer, got 1.5"),
         ({"seed": True}, "seed must be a non-negative integer, got True"),
+        ({"seed": 1, "obstacle_speed": 0.0}, "obstacle_speed must be a positive number, got 0.0"),
+        ({"seed": 1, "obstacle_speed": math.nan}, "obstacle_speed must be a positive number"),
+        ({"seed": 1, "obstacle_speed": "fast"}, "obstacle_speed must be a positive number"),
     ],
 )
 def test_bad_arguments_raise_naming_them(kwargs, message):
@@ -311,6 +314,34 @@ def test_reachability_search_on_known_maps():
     assert gen.static_path_exists(_wall_scenario(([1.0, 0.05, 0.5], [0.0, 2.0, 0.5])))
     # a goal inside a box is blocked
     assert not gen.static_path_exists(_wall_scenario(([0.3, 0.3, 0.5], [0.0, 4.0, 0.5])))
+
+
+def test_sped_up_scenarios_break_only_the_speed_rule():
+    """``obstacle_speed=k`` (the benchmark's stress test): the scenario says k, peak speeds go
+    up to k times the base limit, the other rules hold at the new speeds (the start rule checked
+    here along the trajectories, as for the tiers), and the result is reproducible."""
+    radius, _, base_limit = _robot()
+    reach = radius + gen.START_CLEARANCE
+    ts = np.linspace(0.0, gen.START_WINDOW, 21)
+    faster = 0
+    for difficulty in gen.DIFFICULTIES:
+        for seed in range(6):
+            d = gen.generate_scenario(seed, difficulty, obstacle_speed=1.5)
+            assert d == gen.generate_scenario(seed, difficulty, obstacle_speed=1.5)
+            assert d["obstacle_speed"] == 1.5 and d["name"].endswith(f"-{seed}-x1.5")
+            assert gen.check_scenario(d, speed_limit=1.5) == [], d["name"]
+            assert all("peak speed" in v for v in gen.check_scenario(d)), d["name"]
+            sc = load_scenario(d)
+            traj = _trajectories(sc)
+            at = [traj.evaluate(t)[0] for t in ts]
+            for k, o in enumerate(sc.obstacles):
+                peak = _peak(o, sc.obstacle_speed)
+                assert peak < 1.5 * base_limit, (sc.name, o.name, peak)
+                faster += peak >= base_limit
+                assert min(_gap(o, p[k], sc.start)[0] for p in at) > reach, (sc.name, o.name)
+    assert faster > 0  # some obstacles do outrun the base
+    # k = 1 is the generator's own scenario
+    assert gen.generate_scenario(3, "hard", obstacle_speed=1.0) == _dict(3, "hard", None)
 
 
 def test_check_scenario_reports_violations():

@@ -26,14 +26,17 @@ TINY = ["--scenarios", "1", "--max-steps", "40", "--no-progress"]
 VARIANTS = ["--variants", "none", "rdcbf", "rdcbf:gamma=20"]
 
 
-def fake_generate(seed: int, difficulty: str = "easy", family: str | None = None) -> dict:
-    """Stand-in for safe_env.generator.generate_scenario: scenario A, faster per tier.
+def fake_generate(
+    seed: int, difficulty: str = "easy", family: str | None = None, *, obstacle_speed: float = 1.0
+) -> dict:
+    """Stand-in for safe_env.generator.generate_scenario: scenario A, faster per tier (and
+    ``obstacle_speed`` times that).
 
     Module level, so that spawned worker processes can import it.
     """
     d = yaml.safe_load(SCENARIO_A.read_text(encoding="utf-8"))
     d["name"] = f"standin_{difficulty}_{family or 'approach'}_{seed}"
-    d["obstacle_speed"] = {"easy": 0.3, "hard": 0.5, "extreme": 0.8}[difficulty]
+    d["obstacle_speed"] = {"easy": 0.3, "hard": 0.5, "extreme": 0.8}[difficulty] * obstacle_speed
     return d
 
 
@@ -301,6 +304,35 @@ def test_bad_labels_fail_before_any_run(standin, tmp_path, capsys):
             sb.main([*TINY, "--variants", "none", "--out", str(out), *argv])
         assert repr(argv[1]) in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_obstacle_speed_reaches_the_scenarios_and_the_replay_command(standin, tmp_path, capsys):
+    seen = []
+
+    def recording(seed, difficulty="easy", family=None, **kwargs):
+        seen.append(kwargs)
+        return fake_generate(seed, difficulty, family, **kwargs)
+
+    standin(recording)
+    out = tmp_path / "fast"
+    sb.main([*TINY, "--tiers", "easy", "--variants", "rdcbf", "--obstacle-speed", "1.5",
+             "--out", str(out)])  # fmt: skip
+    assert seen == [{"obstacle_speed": 1.5}]
+    (row,) = read_csv(out / "episodes.csv")
+    assert row["replay"].endswith("--obstacle-speed 1.5")
+    assert "obstacle speeds x1.5" in (out / "report.md").read_text(encoding="utf-8")
+    # the replay asks the generator for the same scenario
+    record = sb.main(shlex.split(row["replay"])[3:])
+    assert seen[-1] == {"obstacle_speed": 1.5}
+    assert record["steps"] == int(row["steps"])
+    # the default asks for the generator's own scenarios
+    sb.main([*TINY, "--tiers", "easy", "--variants", "none", "--out", str(tmp_path / "plain")])
+    assert seen[-1] == {}
+    capsys.readouterr()
+    for bad in ("0", "-1", "nan"):
+        with pytest.raises(SystemExit):
+            sb.main([*TINY, "--obstacle-speed", bad, "--out", str(tmp_path / "never")])
+        assert "--obstacle-speed must be a positive number" in capsys.readouterr().err
 
 
 def test_default_variants_are_valid_labels():

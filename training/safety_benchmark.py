@@ -278,6 +278,17 @@ class EpisodeTask:
     planner: str = "goal"
     family: str | None = None
     max_steps: int | None = None
+    #: The scenarios' ``obstacle_speed`` (``generate_scenario``'s stress test; 1: the tiers).
+    obstacle_speed: float = 1.0
+
+
+def scenario_of(
+    task: EpisodeTask, generate: Callable[..., dict[str, Any]] | None = None
+) -> dict[str, Any]:
+    """``task``'s generated scenario (``generate`` defaults to the generator's)."""
+    gen = generate if generate is not None else load_generator()[0]
+    extra = {} if task.obstacle_speed == 1.0 else {"obstacle_speed": task.obstacle_speed}
+    return gen(task.seed, difficulty=task.tier, family=task.family, **extra)
 
 
 def replay_command(task: EpisodeTask, video: str | None = None) -> str:
@@ -289,6 +300,8 @@ def replay_command(task: EpisodeTask, video: str | None = None) -> str:
         parts += ["--planner", task.planner]
     if task.max_steps is not None:
         parts += ["--max-steps", str(task.max_steps)]
+    if task.obstacle_speed != 1.0:
+        parts += ["--obstacle-speed", f"{task.obstacle_speed:g}"]
     if video is not None:
         parts += ["--video", video]
     return shlex.join(parts)
@@ -393,7 +406,7 @@ def _family_of(task: EpisodeTask, scenario: Mapping[str, Any]) -> str:
     """The family the generator chose, from its names ``gen-<difficulty>-<family>-<seed>``
     ("" for other names)."""
     name = str(scenario.get("name", ""))
-    match = re.fullmatch(rf"gen-{re.escape(task.tier)}-(.+)-{task.seed}", name)
+    match = re.fullmatch(rf"gen-{re.escape(task.tier)}-(.+)-{task.seed}(?:-x[^-]+)?", name)
     return match[1] if match else ""
 
 
@@ -403,9 +416,7 @@ def run_task(
     """The record of one episode (a failure record, with ``error`` and ``traceback``, when
     anything raises). ``generate`` defaults to ``safe_env.generator.generate_scenario``."""
     try:
-        gen = generate if generate is not None else load_generator()[0]
-        scenario = gen(task.seed, difficulty=task.tier, family=task.family)
-        record, _ = run_scenario(task, scenario)
+        record, _ = run_scenario(task, scenario_of(task, generate))
         return record
     except Exception as err:
         return _failure_record(task, err)
@@ -426,6 +437,7 @@ def build_tasks(
     families: Sequence[str] | None = None,
     seed_offset: int = 0,
     max_steps: int | None = None,
+    obstacle_speed: float = 1.0,
 ) -> list[EpisodeTask]:
     """Every episode, in the order of the results: tier, seed, family, variant, planner."""
     tasks: list[EpisodeTask] = []
@@ -435,7 +447,16 @@ def build_tasks(
                 for variant in variants:
                     for planner in planners:
                         tasks.append(
-                            EpisodeTask(len(tasks), tier, seed, variant, planner, family, max_steps)
+                            EpisodeTask(
+                                len(tasks),
+                                tier,
+                                seed,
+                                variant,
+                                planner,
+                                family,
+                                max_steps,
+                                obstacle_speed,
+                            )
                         )
     return tasks
 
@@ -768,7 +789,12 @@ def write_outputs(
         "",
         f"* Scenarios: `{meta.get('generator')}`, {meta.get('scenarios')} per tier "
         f"(seeds {meta.get('seeds')}), families: {meta.get('families') or 'the generator picks'}; "
-        f"step cap: {meta.get('max_steps') or 'the scenario limit'}.",
+        f"step cap: {meta.get('max_steps') or 'the scenario limit'}"
+        + (
+            f"; obstacle speeds x{meta['obstacle_speed']:g} (a stress test past rule 1)."
+            if meta.get("obstacle_speed", 1.0) != 1.0
+            else "."
+        ),
         "* Variants: " + ", ".join(f"`{v}`" for v in meta.get("variants", [])) + ".",
         "* Planner(s): " + ", ".join(f"`{p}`" for p in meta.get("planners", [])) + ".",
         f"* Machine: {machine.get('cpu', '?')}, {machine.get('cores', '?')} CPUs "
@@ -954,8 +980,7 @@ def save_video(
     """Render ``task``'s episode with :func:`training.evaluate.record_video` (mp4, gif
     fallback); ``MUJOCO_GL`` defaults to ``osmesa``. Returns the path written."""
     os.environ.setdefault("MUJOCO_GL", "osmesa")
-    gen = generate if generate is not None else load_generator()[0]
-    scenario = gen(task.seed, difficulty=task.tier, family=task.family)
+    scenario = scenario_of(task, generate)
     steps_cap = int(scenario["max_episode_steps"])
     if task.max_steps is not None:
         steps_cap = min(steps_cap, int(task.max_steps))
@@ -1073,16 +1098,14 @@ def replay(
     """Rerun one episode: print its per-step summary (and, with ``detail = (first, last)``,
     every step of that window), optionally save its video; returns the record and the
     per-step log."""
-    gen = generate if generate is not None else load_generator()[0]
-    scenario = gen(task.seed, difficulty=task.tier, family=task.family)
-    record, steps = run_scenario(task, scenario, keep_steps=True)
+    record, steps = run_scenario(task, scenario_of(task, generate), keep_steps=True)
     print(format_replay(record, steps))
     if detail is not None:
         print()
         print(format_detail(steps, *detail))
     if video is not None:
         try:
-            path = save_video(task, video, gen)
+            path = save_video(task, video, generate)
             print(f"video: {path}")
             record["video"] = str(path)
         except Exception as err:
@@ -1132,6 +1155,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--max-steps", type=int, default=None, help="cap on episode steps (smoke)")
     p.add_argument(
+        "--obstacle-speed",
+        type=float,
+        default=1.0,
+        metavar="K",
+        help="scale every obstacle's speed by K (a stress test: above 1 obstacles may outrun "
+        "the base; the generator's other rules hold)",
+    )
+    p.add_argument(
         "--replay", nargs=3, default=None, metavar=("TIER", "SEED", "VARIANT"), help="rerun one"
     )
     p.add_argument("--family", default=None, help="the family of the --replay episode")
@@ -1160,6 +1191,10 @@ def main(argv: Sequence[str] | None = None) -> Path | dict[str, Any]:
     try:
         if args.max_steps is not None and args.max_steps < 1:
             raise ValueError(f"--max-steps must be >= 1, got {args.max_steps}")
+        if not (math.isfinite(args.obstacle_speed) and args.obstacle_speed > 0.0):
+            raise ValueError(
+                f"--obstacle-speed must be a positive number, got {args.obstacle_speed}"
+            )
         generate, difficulties, families = load_generator()
         if args.replay is not None:
             tier, seed_text, label = args.replay
@@ -1171,7 +1206,14 @@ def main(argv: Sequence[str] | None = None) -> Path | dict[str, Any]:
             except ValueError:
                 raise ValueError(f"--replay SEED must be an integer, got {seed_text!r}") from None
             task = EpisodeTask(
-                0, tier, seed, parse_variant(label), args.planner[0], args.family, args.max_steps
+                0,
+                tier,
+                seed,
+                parse_variant(label),
+                args.planner[0],
+                args.family,
+                args.max_steps,
+                args.obstacle_speed,
             )
             detail = parse_detail(args.detail) if args.detail is not None else None
         elif args.detail is not None:
@@ -1205,6 +1247,7 @@ def main(argv: Sequence[str] | None = None) -> Path | dict[str, Any]:
         list(dict.fromkeys(args.families)) if args.families else None,
         args.seed_offset,
         args.max_steps,
+        args.obstacle_speed,
     )
     out = args.out or Path("reports") / f"safety_{datetime.now():%Y%m%d-%H%M%S}"
     meta = {
@@ -1217,6 +1260,7 @@ def main(argv: Sequence[str] | None = None) -> Path | dict[str, Any]:
         "shield_params": {v.label: v.shield_params for v in variants},
         "planners": list(dict.fromkeys(args.planner)),
         "max_steps": args.max_steps,
+        "obstacle_speed": args.obstacle_speed,
     }
     try:
         path, records = run_benchmark(
