@@ -84,6 +84,25 @@ def test_a_fast_head_on_obstacle_makes_the_default_escape(env):
     assert d["status"] == "backup" and d["backup"] == "escape" and d["qp_status"] == r_a.qp_status
 
 
+def test_caught_by_a_faster_obstacle_the_default_steps_out_of_its_path(env):
+    """A ball faster than the base, already inside the clearance from behind: no command keeps
+    its barrier and every escape fails at once. The QP's least violation runs ahead of it (the
+    barrier's gradient), which it cannot outrun; the default applies the escape that leaves the
+    clearance soonest and least deep over the horizon, a step out of the ball's path."""
+    q, qdot = env.robot_state()
+    u_nom = np.zeros(8)
+    u_nom[0] = 1.0  # the nominal runs ahead, too
+    default, paper = _filters(env, eps_v_abs=0.0, eps_v_rel=0.0, omega0=0.0, omega1=0.0)
+    ball = [_rdcbf.Obstacle.sphere([q[0] - 0.62, q[1], 0.3], 0.2, velocity=[1.6, 0.0, 0.0])]
+    u_a, r_a = default.step(q, qdot, u_nom, 0.02, ball)
+    u_b, _ = paper.step(q, qdot, u_nom, 0.02, ball)
+    assert r_a.h_min < 0.0 and r_a.qp_infeasible
+    assert r_a.backup == "escape_unverified" and r_a.backup_survival == 0.0
+    # the paper's answer runs ahead along the ball's velocity; the default's steps aside
+    assert u_b[0] > 0.5 and abs(u_b[1]) < 0.2
+    assert abs(u_a[1]) > 0.9  # full speed across the path (and ahead: a diagonal)
+
+
 def test_env_steps_report_what_answered():
     env = gymnasium.make(A_ID, shield="rdcbf")
     try:

@@ -225,6 +225,60 @@ impl CheckSetup<'_> {
         verdict
     }
 
+    /// How deep and how long the backup at `v_b` stays inside the required clearance: the sum
+    /// over `samples` evenly spaced times in `[t0, horizon]` of the deepest shortfall
+    /// `max(0, -c_ij(t))` over every pair (and of the base's distance outside the workspace),
+    /// times the spacing (m s). 0 for a backup that keeps every clearance at those times.
+    ///
+    /// This ranks escapes when every one fails at once (the robot is already inside some
+    /// obstacle's clearance): the one that gets out soonest and least deep under the same
+    /// conservative prediction, where the survival time says nothing. An obstacle faster than
+    /// the base and behind it, say: running ahead keeps the shortfall, a sidestep out of its
+    /// path ends it.
+    pub fn penetration(&self, v_b: &Vector3, samples: usize) -> Real {
+        let samples = samples.max(2);
+        let step = (self.horizon - self.t0).max(0.0) / (samples - 1) as Real;
+        let mut total = 0.0;
+        for k in 0..samples {
+            let t = self.t0 + step * k as Real;
+            let mut worst: Real = 0.0;
+            if let Some((base, [x_min, x_max, y_min, y_max])) = self.workspace {
+                let at = base + v_b * (t - self.t0);
+                let out_x = (x_min - at.x).max(at.x - x_max).max(0.0);
+                let out_y = (y_min - at.y).max(at.y - y_max).max(0.0);
+                worst = worst.max(out_x.hypot(out_y));
+            }
+            for (obs, &eps_v) in self.obstacles.iter().zip(self.eps_v) {
+                let (centre, bound) = obs.bounding_sphere();
+                let speed = obs.velocity.norm();
+                let velocity = obs.velocity * (1.0 - self.turn);
+                let eps_v = eps_v + self.turn * speed;
+                let margin = if speed > STATIC_SPEED {
+                    self.margin
+                } else {
+                    self.static_margin
+                };
+                let clear_r = obs.radius() + obs.safe_distance + margin;
+                let sphere_r = obs.safe_distance + margin;
+                let offset = velocity * t - v_b * (t - self.t0);
+                for cap in self.capsules {
+                    let growth = eps_v * t + self.tube(cap.drift, t);
+                    let sphere =
+                        (cap.centre - centre - offset).norm() - cap.reach - bound - sphere_r;
+                    // The spheres' gap bounds the clearance from below: no shortfall beyond it.
+                    if sphere - growth >= -worst {
+                        continue;
+                    }
+                    let res = obs.closest_to_segment(&cap.a0, &cap.a1, &offset);
+                    let c = res.d2.sqrt() - cap.radius - clear_r - growth;
+                    worst = worst.max(-c);
+                }
+            }
+            total += worst;
+        }
+        total * step
+    }
+
     /// Whether the backup at `v_b` is verified (the walk stops at the first failing pair).
     pub fn verifies(&self, v_b: &Vector3) -> bool {
         self.check(v_b, self.horizon).verified
@@ -621,5 +675,114 @@ mod tests {
             // Along the direction, and at a bound on some axis.
             assert!(v.normalize().dot(&dir) > 1.0 - 1e-12);
         }
+    }
+
+    /// Brute force for `penetration`: every pair's exact shortfall at the same sample times,
+    /// no sphere bound.
+    fn penetration_by_hand(s: &CheckSetup<'_>, v_b: &Vector3, samples: usize) -> Real {
+        let step = (s.horizon - s.t0) / (samples - 1) as Real;
+        let mut total = 0.0;
+        for k in 0..samples {
+            let t = s.t0 + step * k as Real;
+            let mut worst: Real = 0.0;
+            for (obs, &eps) in s.obstacles.iter().zip(s.eps_v) {
+                let speed = obs.velocity.norm();
+                let off = obs.velocity * (1.0 - s.turn) * t - v_b * (t - s.t0);
+                let margin = if speed > STATIC_SPEED {
+                    s.margin
+                } else {
+                    s.static_margin
+                };
+                for cap in s.capsules {
+                    let r = obs.closest_to_segment(&cap.a0, &cap.a1, &off);
+                    let c = r.d2.sqrt()
+                        - cap.radius
+                        - obs.radius()
+                        - obs.safe_distance
+                        - margin
+                        - (eps + s.turn * speed) * t
+                        - s.tube(cap.drift, t);
+                    worst = worst.max(-c);
+                }
+            }
+            total += worst;
+        }
+        total * step
+    }
+
+    #[test]
+    fn penetration_matches_the_exact_shortfalls_and_is_zero_when_clear() {
+        let mut next = uniform(0x51ed_2701_f00d_cafe);
+        let mut positive = 0;
+        for _ in 0..300 {
+            let caps = [CapsuleSnapshot::new(
+                Point3::new(0.0, 0.0, 0.1),
+                Point3::new(0.3 * next(), 0.2, 1.0),
+                0.2,
+                0.2 * next(),
+            )];
+            let obs: Vec<Obstacle> = (0..3)
+                .map(|_| {
+                    let p = Point3::new(2.0 * next() - 1.0, 2.0 * next() - 1.0, 0.5);
+                    let v = Vector3::new(3.0 * next() - 1.5, 3.0 * next() - 1.5, 0.0);
+                    let v = if next() < 0.3 { Vector3::zeros() } else { v };
+                    Obstacle::sphere(p, 0.05 + 0.3 * next(), v).unwrap()
+                })
+                .collect();
+            let eps = [0.1 * next(), 0.1 * next(), 0.0];
+            let s = CheckSetup {
+                turn: 0.5 * next(),
+                margin: 0.03,
+                tube_gain: 10.0,
+                ..setup(&caps, &obs, &eps)
+            };
+            let v_b = escape_direction((next() * 16.0) as usize) * next();
+            let got = s.penetration(&v_b, 13);
+            let want = penetration_by_hand(&s, &v_b, 13);
+            assert!((got - want).abs() < 1e-12, "{got} against {want}");
+            positive += usize::from(got > 0.0);
+            if got == 0.0 {
+                // no shortfall at any sample: every sampled clearance is kept
+                assert!(want <= 0.0);
+            }
+        }
+        assert!(
+            positive > 50 && positive < 290,
+            "{positive} scenes with a shortfall"
+        );
+    }
+
+    #[test]
+    fn penetration_prefers_leaving_the_path_of_a_faster_obstacle() {
+        // A ball at 1.5 m/s touching the robot from behind (-x): running ahead at 1 m/s keeps
+        // the shortfall growing, standing still lets it pass through the robot (as predicted),
+        // a sidestep at 1 m/s ends it soonest.
+        let caps = robot();
+        let obs = [Obstacle::sphere(
+            Point3::new(-0.35, 0.0, 0.5),
+            0.2,
+            Vector3::new(1.5, 0.0, 0.0),
+        )
+        .unwrap()];
+        let eps = [0.0];
+        let s = CheckSetup {
+            horizon: 0.6,
+            ..setup(&caps, &obs, &eps)
+        };
+        let ahead = s.penetration(&Vector3::new(1.0, 0.0, 0.0), 13);
+        let aside = s.penetration(&Vector3::new(0.0, 1.0, 0.0), 13);
+        let still = s.penetration(&Vector3::zeros(), 13);
+        assert!(aside < ahead && aside < still, "{aside} {ahead} {still}");
+        // Every escape fails at once here, so the survival time cannot tell them apart.
+        for v in [Vector3::new(1.0, 0.0, 0.0), Vector3::new(0.0, 1.0, 0.0)] {
+            assert_eq!(s.check(&v, Real::NEG_INFINITY).survival, 0.0);
+        }
+        // A workspace wall ahead counts too.
+        let walled = CheckSetup {
+            workspace: Some((Point3::origin(), [-5.0, 0.1, -5.0, 5.0])),
+            ..s
+        };
+        assert!(walled.penetration(&Vector3::new(1.0, 0.0, 0.0), 13) > ahead);
+        assert_eq!(walled.penetration(&Vector3::new(0.0, 1.0, 0.0), 13), aside);
     }
 }

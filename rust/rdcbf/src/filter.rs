@@ -525,6 +525,25 @@ impl Filter {
                 if best.1 <= 0.0 && qp_feasible {
                     return Ok((*u_qp, BackupUse::QpUnverified, 0.0));
                 }
+                if best.1 <= 0.0 {
+                    // ... and no command keeps every barrier now: the QP's least violation is
+                    // the locally best one, which can keep the robot ahead of an obstacle
+                    // faster than it for good. The escape that leaves every clearance soonest
+                    // and least deep over the horizon is applied instead.
+                    let mut least = (Vector3::zeros(), Real::INFINITY);
+                    for v in candidates {
+                        let depth = now.penetration(v, PENETRATION_SAMPLES);
+                        if depth < least.1 {
+                            least = (*v, depth);
+                        }
+                    }
+                    b.committed = Some(least.0);
+                    let mut escape = -d_hat;
+                    escape[0] += least.0.x;
+                    escape[1] += least.0.y;
+                    let escape = escape.zip_zip_map(lo, hi, |x, l, h| x.max(l).min(h));
+                    return Ok((escape, BackupUse::EscapeUnverified, 0.0));
+                }
                 (best.0, best.1, false)
             }
         };
@@ -757,6 +776,10 @@ fn qp_settings(params: &FilterParams) -> QpSettings {
         ..QpSettings::default()
     }
 }
+
+/// Times at which [`CheckSetup::penetration`] measures an escape that fails at once (every
+/// 0.05 s over the default 0.6 s horizon).
+const PENETRATION_SAMPLES: usize = 13;
 
 /// The share of `backup_buffer` the QP's answer must leave from static obstacles: they do not
 /// move, but between two steps the posture and the escape's speed (through `d_hat`) change a
