@@ -506,6 +506,9 @@ impl Filter {
             .find(|v| now.verifies(v))
             .copied();
         let qp_feasible = !outcome.infeasible();
+        // The escape with the least penetration, when every escape fails at once and no
+        // command keeps every barrier (below).
+        let mut least: Option<(Vector3, Real)> = None;
         let (v, survival, verified) = match verified {
             Some(v) => (v, now.horizon, true),
             // Nothing verified: the escape that stays clear longest.
@@ -526,37 +529,34 @@ impl Filter {
                     return Ok((*u_qp, BackupUse::QpUnverified, 0.0));
                 }
                 if best.1 <= 0.0 {
-                    // ... and no command keeps every barrier now: the QP's least violation is
-                    // the locally best one, which can keep the robot ahead of an obstacle
-                    // faster than it for good. The escape that leaves every clearance soonest
-                    // and least deep over the horizon is applied instead.
-                    let mut least = (Vector3::zeros(), Real::INFINITY);
+                    // ... and no command keeps every barrier now. The QP's least violation is
+                    // the locally best command, which can keep the robot ahead of an obstacle
+                    // faster than it for good; the escape that leaves every clearance soonest
+                    // and least deep over the horizon replaces it if it does better by that
+                    // measure (the QP's answer measured as a base motion, the arm held).
                     for v in candidates {
                         let depth = now.penetration(v, PENETRATION_SAMPLES);
-                        if depth < least.1 {
-                            least = (*v, depth);
+                        if least.is_none_or(|(_, d)| depth < d) {
+                            least = Some((*v, depth));
                         }
                     }
-                    b.committed = Some(least.0);
-                    let mut escape = -d_hat;
-                    escape[0] += least.0.x;
-                    escape[1] += least.0.y;
-                    let escape = escape.zip_zip_map(lo, hi, |x, l, h| x.max(l).min(h));
-                    return Ok((escape, BackupUse::EscapeUnverified, 0.0));
                 }
                 (best.0, best.1, false)
             }
         };
-        b.committed = Some(v);
         // Drive the base at v and hold the arm, cancelling the estimated disturbance.
-        let mut escape = -d_hat;
-        escape[0] += v.x;
-        escape[1] += v.y;
-        let escape = escape.zip_zip_map(lo, hi, |x, l, h| x.max(l).min(h));
+        let command = |v: &Vector3| {
+            let mut escape = -d_hat;
+            escape[0] += v.x;
+            escape[1] += v.y;
+            escape.zip_zip_map(lo, hi, |x, l, h| x.max(l).min(h))
+        };
+        let escape = command(&v);
         if verified {
             // Verified to keep every obstacle barrier h >= 0 over the horizon: applied as it is
             // (through the QP, rows of a static obstacle the escape passes could slow it down
             // until a moving one catches it).
+            b.committed = Some(v);
             return Ok((escape, BackupUse::Escape, survival));
         }
         // No escape is verified: the longest-surviving one becomes the QP's nominal. A feasible
@@ -570,6 +570,14 @@ impl Filter {
         } else {
             res.u
         };
+        if let Some((w, depth)) = least {
+            let moved = Vector3::new(u[0] + d_hat[0], u[1] + d_hat[1], 0.0);
+            if depth < now.penetration(&moved, PENETRATION_SAMPLES) {
+                b.committed = Some(w);
+                return Ok((command(&w), BackupUse::EscapeUnverified, 0.0));
+            }
+        }
+        b.committed = Some(v);
         Ok((u, BackupUse::EscapeUnverified, survival))
     }
 
