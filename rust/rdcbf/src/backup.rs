@@ -402,6 +402,30 @@ mod tests {
         )]
     }
 
+    /// The exact clearance of `cap` from `obs` moved by `off` (m), beyond the radii, the
+    /// obstacle's safe distance and `margin`, less `growth`: the brute-force references' one
+    /// formula.
+    fn exact_clearance(
+        cap: &CapsuleSnapshot,
+        obs: &Obstacle,
+        off: &Vector3,
+        margin: Real,
+        growth: Real,
+    ) -> Real {
+        let r = obs.closest_to_segment(&cap.a0, &cap.a1, off);
+        r.d2.sqrt() - cap.radius - obs.radius() - obs.safe_distance - margin - growth
+    }
+
+    /// The margin `check` keeps from `obs`: the filter's for moving obstacles, `static_margin`
+    /// for static ones.
+    fn margin_of(s: &CheckSetup<'_>, obs: &Obstacle) -> Real {
+        if obs.velocity.norm() > STATIC_SPEED {
+            s.margin
+        } else {
+            s.static_margin
+        }
+    }
+
     fn setup<'a>(
         caps: &'a [CapsuleSnapshot],
         obs: &'a [Obstacle],
@@ -439,14 +463,13 @@ mod tests {
             let moved = obs.velocity * t.min(turn_at) + after * (t - turn_at).max(0.0);
             let off = moved - v_b * (t - s.t0);
             for cap in s.capsules {
-                let r = obs.closest_to_segment(&cap.a0, &cap.a1, &off);
-                let c = r.d2.sqrt()
-                    - cap.radius
-                    - obs.radius()
-                    - obs.safe_distance
-                    - s.margin
-                    - s.tube(cap.drift, t);
-                best = best.min(c);
+                best = best.min(exact_clearance(
+                    cap,
+                    obs,
+                    &off,
+                    s.margin,
+                    s.tube(cap.drift, t),
+                ));
             }
         }
         best
@@ -516,19 +539,8 @@ mod tests {
             for (obs, &eps) in s.obstacles.iter().zip(s.eps_v) {
                 for cap in s.capsules {
                     let off = obs.velocity * t - v_b * (t - s.t0);
-                    let r = obs.closest_to_segment(&cap.a0, &cap.a1, &off);
-                    let c = r.d2.sqrt()
-                        - cap.radius
-                        - obs.radius()
-                        - obs.safe_distance
-                        - if obs.velocity.norm() > STATIC_SPEED {
-                            s.margin
-                        } else {
-                            s.static_margin
-                        }
-                        - eps * t
-                        - s.tube(cap.drift, t);
-                    best = best.min(c);
+                    let growth = eps * t + s.tube(cap.drift, t);
+                    best = best.min(exact_clearance(cap, obs, &off, margin_of(s, obs), growth));
                 }
             }
         }
@@ -688,20 +700,9 @@ mod tests {
             for (obs, &eps) in s.obstacles.iter().zip(s.eps_v) {
                 let speed = obs.velocity.norm();
                 let off = obs.velocity * (1.0 - s.turn) * t - v_b * (t - s.t0);
-                let margin = if speed > STATIC_SPEED {
-                    s.margin
-                } else {
-                    s.static_margin
-                };
                 for cap in s.capsules {
-                    let r = obs.closest_to_segment(&cap.a0, &cap.a1, &off);
-                    let c = r.d2.sqrt()
-                        - cap.radius
-                        - obs.radius()
-                        - obs.safe_distance
-                        - margin
-                        - (eps + s.turn * speed) * t
-                        - s.tube(cap.drift, t);
+                    let growth = (eps + s.turn * speed) * t + s.tube(cap.drift, t);
+                    let c = exact_clearance(cap, obs, &off, margin_of(s, obs), growth);
                     worst = worst.max(-c);
                 }
             }
