@@ -174,20 +174,21 @@ impl CheckSetup<'_> {
             }
         }
         for (obs, &eps_v) in self.obstacles.iter().zip(self.eps_v) {
-            let (centre, bound) = obs.bounding_sphere();
-            let speed = obs.velocity.norm();
-            let velocity = obs.velocity * (1.0 - self.turn);
-            let eps_v = eps_v + self.turn * speed;
+            let Prediction {
+                centre,
+                bound,
+                velocity,
+                eps_v,
+                moving,
+                clear_r,
+                sphere_r,
+            } = self.predict(obs, eps_v);
             let rel_speed = (velocity - v_b).norm();
-            let (tolerance, margin) = if speed > STATIC_SPEED {
-                (self.tolerance + self.moving_buffer, self.margin)
+            let tolerance = if moving {
+                self.tolerance + self.moving_buffer
             } else {
-                (self.tolerance + self.static_buffer, self.static_margin)
+                self.tolerance + self.static_buffer
             };
-            // Distance kept beyond the obstacle's core on top of the capsule's radius.
-            let clear_r = obs.radius() + obs.safe_distance + margin;
-            // The same for the bounding spheres (whose radius includes the obstacle's).
-            let sphere_r = obs.safe_distance + margin;
             for cap in self.capsules {
                 let rate = rel_speed + eps_v + cap.drift;
                 // The walk need go no further than the earliest failure found so far.
@@ -249,17 +250,15 @@ impl CheckSetup<'_> {
                 worst = worst.max(out_x.hypot(out_y));
             }
             for (obs, &eps_v) in self.obstacles.iter().zip(self.eps_v) {
-                let (centre, bound) = obs.bounding_sphere();
-                let speed = obs.velocity.norm();
-                let velocity = obs.velocity * (1.0 - self.turn);
-                let eps_v = eps_v + self.turn * speed;
-                let margin = if speed > STATIC_SPEED {
-                    self.margin
-                } else {
-                    self.static_margin
-                };
-                let clear_r = obs.radius() + obs.safe_distance + margin;
-                let sphere_r = obs.safe_distance + margin;
+                let Prediction {
+                    centre,
+                    bound,
+                    velocity,
+                    eps_v,
+                    clear_r,
+                    sphere_r,
+                    ..
+                } = self.predict(obs, eps_v);
                 let offset = velocity * t - v_b * (t - self.t0);
                 for cap in self.capsules {
                     let growth = eps_v * t + self.tube(cap.drift, t);
@@ -277,6 +276,29 @@ impl CheckSetup<'_> {
             total += worst;
         }
         total * step
+    }
+
+    /// What the check assumes of `obs` (velocity error bound `eps_v`): where it is predicted to
+    /// go and how far from it a capsule must stay ([`check`](Self::check) and
+    /// [`penetration`](Self::penetration) share it).
+    fn predict(&self, obs: &Obstacle, eps_v: Real) -> Prediction {
+        let (centre, bound) = obs.bounding_sphere();
+        let speed = obs.velocity.norm();
+        let moving = speed > STATIC_SPEED;
+        let margin = if moving {
+            self.margin
+        } else {
+            self.static_margin
+        };
+        Prediction {
+            centre,
+            bound,
+            velocity: obs.velocity * (1.0 - self.turn),
+            eps_v: eps_v + self.turn * speed,
+            moving,
+            clear_r: obs.radius() + obs.safe_distance + margin,
+            sphere_r: obs.safe_distance + margin,
+        }
     }
 
     /// Whether the backup at `v_b` is verified (the walk stops at the first failing pair).
@@ -324,6 +346,25 @@ impl CheckSetup<'_> {
         }
         (t, c_min)
     }
+}
+
+/// One obstacle as the check predicts it ([`CheckSetup::turn`]).
+struct Prediction {
+    /// Centre of the obstacle's bounding sphere now.
+    centre: Point3,
+    /// Radius of that sphere.
+    bound: Real,
+    /// The velocity it is predicted to keep: `(1 - turn) v_hat`.
+    velocity: Vector3,
+    /// How fast (m/s) the prediction's error grows: `eps_v + turn |v_hat|`.
+    eps_v: Real,
+    /// Measured faster than [`STATIC_SPEED`].
+    moving: bool,
+    /// Distance kept beyond the obstacle's core on top of the capsule's radius: its radius, its
+    /// safe distance and the margin (the filter's, or `static_margin` for static obstacles).
+    clear_r: Real,
+    /// The same for the bounding spheres (whose radius includes the obstacle's).
+    sphere_r: Real,
 }
 
 /// The time a point at `x` moving at `v` takes to leave `[lo, hi]` (`+inf` if it never does, 0

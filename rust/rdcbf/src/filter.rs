@@ -525,10 +525,10 @@ impl Filter {
                 // Every escape fails at once (the robot is already within the tolerance and
                 // the tube of something, typically a static structure it passes closely): the
                 // ranking says nothing, and a feasible QP's answer keeps the barrier.
-                if best.1 <= 0.0 && qp_feasible {
-                    return Ok((*u_qp, BackupUse::QpUnverified, 0.0));
-                }
                 if best.1 <= 0.0 {
+                    if qp_feasible {
+                        return Ok((*u_qp, BackupUse::QpUnverified, 0.0));
+                    }
                     // ... and no command keeps every barrier now. The QP's least violation is
                     // the locally best command, which can keep the robot ahead of an obstacle
                     // faster than it for good; the escape that leaves every clearance soonest
