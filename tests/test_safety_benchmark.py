@@ -87,7 +87,14 @@ def cli_run(tmp_path_factory) -> Path:
 
 
 def test_cli_writes_every_file_with_the_right_columns(cli_run):
-    for name in ("report.md", "episodes.csv", "cells.csv", "results.json", "collision_rate.png"):
+    for name in (
+        "report.md",
+        "episodes.csv",
+        "cells.csv",
+        "paired.csv",
+        "results.json",
+        "collision_rate.png",
+    ):
         assert (cli_run / name).is_file(), name
     episodes = read_csv(cli_run / "episodes.csv")
     assert list(episodes[0])[: len(sb.EPISODE_FIELDS)] == list(sb.EPISODE_FIELDS)
@@ -132,8 +139,20 @@ def test_cli_writes_every_file_with_the_right_columns(cli_run):
     assert math.isfinite(result["episodes"][1]["filter_us_p50"])
     assert len((cli_run / "episodes.jsonl").read_text().splitlines()) == 6
     report = (cli_run / "report.md").read_text(encoding="utf-8")
-    for text in ("--max-steps 40", "CPUs", "## Tier `easy`", "## Tier `hard`", "Worst episodes"):
+    for text in (
+        "--max-steps 40",
+        "CPUs",
+        "## Tier `easy`",
+        "## Tier `hard`",
+        "Worst episodes",
+        "## Paired against `none`",
+    ):
         assert text in report, text
+    paired = read_csv(cli_run / "paired.csv")
+    assert [(r["tier"], r["reference"], r["variant"]) for r in paired] == [
+        (t, "none", v) for t in ("easy", "hard") for v in ("rdcbf", "rdcbf:gamma=20")
+    ]
+    assert all(r["pairs"] == "1" for r in paired) and len(result["paired"]) == 4
 
 
 def test_two_workers_give_the_same_records(cli_run, tmp_path, standin):
@@ -422,6 +441,76 @@ def test_aggregation_on_hand_made_records():
     assert all(not r["error"] for r in sb.worst_episodes(records))
     empty = sb.cell("easy", "none", "goal", [], failed=2)
     assert empty["episodes"] == 0 and math.isnan(empty["collided_rate"])
+
+
+def test_mcnemar_p_is_scipys_exact_binomial_test():
+    scipy_stats = pytest.importorskip("scipy.stats")
+    for b, c in ((0, 0), (0, 1), (5, 4), (11, 9), (0, 8), (3, 17), (40, 60), (1, 0)):
+        expected = (
+            1.0
+            if b + c == 0
+            else scipy_stats.binomtest(min(b, c), b + c, 0.5, alternative="two-sided").pvalue
+        )
+        assert sb.mcnemar_p(b, c) == pytest.approx(expected, rel=1e-12), (b, c)
+    with pytest.raises(ValueError, match="b=-1"):
+        sb.mcnemar_p(-1, 2)
+
+
+def test_paired_difference_against_the_paired_items():
+    # 10 items: the reference alone has 2, the variant alone 5, both 1.
+    ref = [1, 1, 0, 0, 0, 0, 0, 1, 0, 0]
+    var = [0, 0, 1, 1, 1, 1, 1, 1, 0, 0]
+    diffs = [v - r for r, v in zip(ref, var, strict=True)]
+    n = len(diffs)
+    mean = sum(diffs) / n
+    var_of_mean = sum((x - mean) ** 2 for x in diffs) / n / n  # the plug-in variance
+    d, lo, hi = sb.paired_difference(2, 5, n)
+    assert d == pytest.approx(0.3)
+    assert hi - d == pytest.approx(d - lo) == pytest.approx(1.96 * math.sqrt(var_of_mean))
+    assert all(math.isnan(x) for x in sb.paired_difference(0, 0, 0))
+
+
+def test_paired_comparison_pairs_the_same_scenarios():
+    ref, var = "rdcbf:feasibility=none", "rdcbf"
+    outcomes = {  # seed: (reference success, collided), (variant success, collided)
+        0: ((True, True), (True, False)),
+        1: ((True, False), (False, False)),
+        2: ((False, True), (True, False)),
+        3: ((True, False), (True, False)),
+        4: ((False, False), (False, True)),
+    }
+    records = []
+    for seed, (a, b) in outcomes.items():
+        records.append(record(seed=seed, variant=ref, success=a[0], collided=a[1]))
+        records.append(record(seed=seed, variant=var, success=b[0], collided=b[1]))
+    records.append(record(seed=9, variant=var))  # no reference episode: not paired
+    records.append(record(seed=5, variant=ref))
+    records.append(record(seed=5, variant=var, error="ValueError: x"))  # failed: not paired
+    records.append(record(seed=0, tier="hard", variant=ref, success=False))
+    records.append(record(seed=0, tier="hard", variant=var))
+    rows = sb.paired_comparison(records)
+    assert [(r["tier"], r["variant"], r["reference"]) for r in rows] == [
+        ("easy", var, ref),
+        ("hard", var, ref),
+    ]
+    easy = rows[0]
+    assert easy["pairs"] == 5
+    assert (easy["success_reference"], easy["success_variant"]) == (3, 3)
+    assert (easy["success_only_reference"], easy["success_only_variant"]) == (1, 1)
+    assert easy["success_diff"] == 0.0 and easy["success_p"] == 1.0
+    assert (easy["collided_reference"], easy["collided_variant"]) == (2, 1)
+    assert (easy["collided_only_reference"], easy["collided_only_variant"]) == (2, 1)
+    assert easy["collided_diff"] == pytest.approx(-0.2)
+    assert easy["collided_p"] == pytest.approx(sb.mcnemar_p(2, 1))
+    assert rows[1]["success_only_variant"] == 1 and rows[1]["success_diff"] == 1.0
+    # Against another reference the signs turn.
+    back = sb.paired_comparison(records, reference=var)
+    assert back[0]["variant"] == ref and back[0]["collided_diff"] == pytest.approx(0.2)
+    with pytest.raises(ValueError, match="reference='cbf'"):
+        sb.paired_comparison(records, reference="cbf")
+    assert sb.paired_comparison([]) == []
+    table = sb.paired_table(rows)
+    assert "3 / 3 (-1 +1; +0.0 pts" in table and "2 / 1 (-2 +1; -20.0 pts" in table
 
 
 def test_real_generator(tmp_path):

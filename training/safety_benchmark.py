@@ -39,11 +39,17 @@ and ``backup_steps`` / ``backup_rate`` (per shielded step), ``status_<name>`` to
 ``min_distance`` (smallest of all episodes) and ``min_distance_median``, ``h_min`` and
 ``h_min_median``, ``filter_us_p50`` / ``filter_us_p99`` (medians of the episodes' values).
 
+**Paired** (``paired.csv``, one row per tier × planner × variant other than the first one
+listed, the reference): the same scenarios' success and collision compared pair by pair
+(:func:`paired_comparison`): counts, the discordant pairs each way, the difference of rates with
+a 95 % interval, and the exact McNemar p-value. Two variants differing by an episode or two in
+500 are told apart from chance by it.
+
 Output folder (``--out``, default ``reports/safety_<stamp>``): ``report.md`` (command, machine,
-one table per tier, the worst episodes with their replay commands, failures),
-``episodes.csv``, ``cells.csv``, ``results.json`` (NaN/inf as null), ``collision_rate.png``
-and ``episodes.jsonl`` (appended as episodes finish). Ctrl-C or a crash writes every file from
-the episodes already finished.
+one table per tier, the paired comparison, the worst episodes with their replay commands,
+failures), ``episodes.csv``, ``cells.csv``, ``paired.csv``, ``results.json`` (NaN/inf as null),
+``collision_rate.png`` and ``episodes.jsonl`` (appended as episodes finish). Ctrl-C or a
+crash writes every file from the episodes already finished.
 
 ``python -m training.safety_benchmark --replay TIER SEED VARIANT [--family F] [--video x.mp4]
 [--detail FIRST:LAST]``
@@ -111,6 +117,9 @@ __all__ = [
     "build_tasks",
     "load_generator",
     "main",
+    "mcnemar_p",
+    "paired_comparison",
+    "paired_difference",
     "parse_value",
     "parse_variant",
     "replay_command",
@@ -594,6 +603,137 @@ def aggregate(records: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
     return [cell(*key, rs, failed[key]) for key, rs in groups.items()]
 
 
+def mcnemar_p(b: int, c: int) -> float:
+    """Exact two-sided McNemar p-value of ``b`` and ``c`` discordant pairs: the probability,
+    under "either outcome of a discordant pair is equally likely", of a split at least as
+    uneven as ``b : c`` (a two-sided binomial test of ``min(b, c)`` in ``b + c`` at 1/2);
+    1 when there is no discordant pair.
+
+    Raises:
+        ValueError: when a count is negative.
+    """
+    if b < 0 or c < 0:
+        raise ValueError(f"discordant counts must be >= 0, got b={b}, c={c}")
+    n = b + c
+    if n == 0:
+        return 1.0
+    tail = sum(math.comb(n, i) for i in range(min(b, c) + 1)) / 2.0**n
+    return min(1.0, 2.0 * tail)
+
+
+def paired_difference(b: int, c: int, n: int, z: float = 1.96) -> tuple[float, float, float]:
+    """The paired difference of two rates over the same ``n`` items, ``(c - b) / n``, with its
+    asymptotic 95 % interval (Wald, the paired variance ``(b + c - (c - b)^2 / n) / n^2``):
+    ``b`` items only the reference had, ``c`` only the other. NaNs for ``n = 0``."""
+    if n == 0:
+        return math.nan, math.nan, math.nan
+    d = (c - b) / n
+    half = z * math.sqrt(max(0.0, b + c - (c - b) ** 2 / n)) / n
+    return d, d - half, d + half
+
+
+#: The outcomes :func:`paired_comparison` pairs.
+PAIRED_OUTCOMES = ("success", "collided")
+
+
+def paired_comparison(
+    records: Sequence[Mapping[str, Any]], reference: str | None = None
+) -> list[dict[str, Any]]:
+    """Every variant against ``reference`` (default: the first variant of ``records``) on the
+    scenarios both ran (same tier, planner, seed and family), per tier and planner.
+
+    Per outcome of :data:`PAIRED_OUTCOMES`: ``<o>_reference`` and ``<o>_variant`` (counts
+    over the pairs), ``<o>_only_reference`` / ``<o>_only_variant`` (the discordant pairs),
+    ``<o>_diff`` with ``<o>_diff_lo`` / ``<o>_diff_hi`` (:func:`paired_difference`, variant
+    minus reference) and ``<o>_p`` (:func:`mcnemar_p`). Failed episodes are left out with
+    their pair.
+    """
+    ok = [r for r in records if not r.get("error")]
+    variants = list(dict.fromkeys(str(r["variant"]) for r in ok))
+    if reference is None:
+        if not variants:
+            return []
+        reference = variants[0]
+    elif reference not in variants:
+        raise ValueError(f"reference={reference!r} is not a variant of the records: {variants}")
+
+    def key(r: Mapping[str, Any]) -> tuple[str, str, int, str]:
+        return (str(r["tier"]), str(r["planner"]), int(r["seed"]), str(r.get("family") or ""))
+
+    base = {key(r): r for r in ok if r["variant"] == reference}
+    rows: dict[tuple[str, str, str], dict[str, Any]] = {}
+    for r in ok:
+        variant = str(r["variant"])
+        ref = base.get(key(r))
+        if variant == reference or ref is None:
+            continue
+        row = rows.setdefault(
+            (str(r["tier"]), str(r["planner"]), variant),
+            {
+                "tier": str(r["tier"]),
+                "planner": str(r["planner"]),
+                "reference": reference,
+                "variant": variant,
+                "pairs": 0,
+                **{
+                    f"{o}_{part}": 0
+                    for o in PAIRED_OUTCOMES
+                    for part in ("reference", "variant", "only_reference", "only_variant")
+                },
+            },
+        )
+        row["pairs"] += 1
+        for o in PAIRED_OUTCOMES:
+            a, v = bool(ref[o]), bool(r[o])
+            row[f"{o}_reference"] += a
+            row[f"{o}_variant"] += v
+            row[f"{o}_only_reference"] += a and not v
+            row[f"{o}_only_variant"] += v and not a
+    for row in rows.values():
+        for o in PAIRED_OUTCOMES:
+            b, c = row[f"{o}_only_reference"], row[f"{o}_only_variant"]
+            d, lo, hi = paired_difference(b, c, row["pairs"])
+            row.update({f"{o}_diff": d, f"{o}_diff_lo": lo, f"{o}_diff_hi": hi})
+            row[f"{o}_p"] = mcnemar_p(b, c)
+    return list(rows.values())
+
+
+def _paired_text(row: Mapping[str, Any], outcome: str) -> str:
+    return (
+        f"{row[f'{outcome}_reference']} / {row[f'{outcome}_variant']} "
+        f"(-{row[f'{outcome}_only_reference']} +{row[f'{outcome}_only_variant']}; "
+        f"{format_value(100 * row[f'{outcome}_diff'], '+.1f')} pts, "
+        f"{format_value(100 * row[f'{outcome}_diff_lo'], '+.1f')} to "
+        f"{format_value(100 * row[f'{outcome}_diff_hi'], '+.1f')}; "
+        f"p {format_value(row[f'{outcome}_p'], '.2g')})"
+    )
+
+
+def paired_table(rows: Sequence[Mapping[str, Any]]) -> str:
+    """A Markdown table of :func:`paired_comparison` rows."""
+    header = ["tier", "planner", "variant", "pairs", "success", "collided"]
+    body = [
+        [
+            str(r["tier"]),
+            str(r["planner"]),
+            f"`{r['variant']}`",
+            str(r["pairs"]),
+            _paired_text(r, "success"),
+            _paired_text(r, "collided"),
+        ]
+        for r in rows
+    ]
+    return markdown_table(header, body, ["l", "l", "l", "r", "r", "r"])
+
+
+PAIRED_NOTES = (
+    "Each cell: the reference's count / the variant's over the same scenarios (-k: scenarios "
+    "only the reference had, +k: only the variant), the variant's rate minus the reference's "
+    "in percentage points with an asymptotic 95 % interval (paired Wald), and the exact "
+    "McNemar p-value of the discordant pairs (small: the difference is unlikely to be chance).\n"
+)
+
+
 def worst_episodes(
     records: Sequence[Mapping[str, Any]], k: int = WORST_EPISODES
 ) -> list[Mapping[str, Any]]:
@@ -755,10 +895,13 @@ def write_outputs(
     ``report.md`` from ``records`` (finished episodes, in result order); returns report.md."""
     out.mkdir(parents=True, exist_ok=True)
     cells = aggregate(records)
+    paired = paired_comparison(records)
     worst = worst_episodes(records)
     failures = [r for r in records if r.get("error")]
     _write_csv(out / "episodes.csv", records, EPISODE_FIELDS)
     _write_csv(out / "cells.csv", cells, list(cells[0]) if cells else ["tier", "variant"])
+    if paired:
+        _write_csv(out / "paired.csv", paired, list(paired[0]))
     figure_note = ""
     try:
         figure = plot_collision_rate(cells, out / "collision_rate.png", meta.get("tiers") or [])
@@ -767,6 +910,7 @@ def write_outputs(
     payload = {
         "meta": dict(meta),
         "cells": cells,
+        "paired": paired,
         "episodes": list(records),
         "worst": [r["replay"] for r in worst],
         "failures": failures,
@@ -810,6 +954,14 @@ def write_outputs(
         if rows:
             lines += ["", f"## Tier `{tier}`", "", cells_table(rows)]
     lines += ["", NOTES]
+    if paired:
+        lines += [
+            f"## Paired against `{paired[0]['reference']}`",
+            "",
+            paired_table(paired),
+            "",
+            PAIRED_NOTES,
+        ]
     if figure is not None:
         lines += ["## Collision rate", "", f"![collision rate]({figure.name})", ""]
     elif figure_note:
