@@ -231,6 +231,10 @@ impl CheckSetup<'_> {
     /// `max(0, -c_ij(t))` over every pair (and of the base's distance outside the workspace),
     /// times the spacing (m s). 0 for a backup that keeps every clearance at those times.
     ///
+    /// A structure (an obstacle measured static) does not let the robot through: from the first
+    /// time a backup runs into one, its deepest shortfall from it so far counts at every later
+    /// time too.
+    ///
     /// This ranks escapes when every one fails at once (the robot is already inside some
     /// obstacle's clearance): the one that gets out soonest and least deep under the same
     /// conservative prediction, where the survival time says nothing. An obstacle faster than
@@ -240,9 +244,14 @@ impl CheckSetup<'_> {
         let samples = samples.max(2);
         let step = (self.horizon - self.t0).max(0.0) / (samples - 1) as Real;
         let mut total = 0.0;
+        // The deepest shortfall from a structure so far: the robot cannot pass through one, so
+        // a backup that runs into it stays there as deep (the rigid translation alone would
+        // let it out on the far side of a thin pillar, as if that cost nothing).
+        let mut stuck: Real = 0.0;
         for k in 0..samples {
             let t = self.t0 + step * k as Real;
-            let mut worst: Real = 0.0;
+            let mut worst: Real = stuck;
+            let mut stuck_now = stuck;
             if let Some((base, [x_min, x_max, y_min, y_max])) = self.workspace {
                 let at = base + v_b * (t - self.t0);
                 let out_x = (x_min - at.x).max(at.x - x_max).max(0.0);
@@ -255,24 +264,30 @@ impl CheckSetup<'_> {
                     bound,
                     velocity,
                     eps_v,
+                    moving,
                     clear_r,
                     sphere_r,
-                    ..
                 } = self.predict(obs, eps_v);
                 let offset = velocity * t - v_b * (t - self.t0);
                 for cap in self.capsules {
                     let growth = eps_v * t + self.tube(cap.drift, t);
                     let sphere =
                         (cap.centre - centre - offset).norm() - cap.reach - bound - sphere_r;
-                    // The spheres' gap bounds the clearance from below: no shortfall beyond it.
-                    if sphere - growth >= -worst {
+                    // The spheres' gap bounds the clearance from below: no shortfall beyond
+                    // what is already counted (for a structure, what it already holds).
+                    let counted = if moving { worst } else { stuck_now };
+                    if sphere - growth >= -counted {
                         continue;
                     }
                     let res = obs.closest_to_segment(&cap.a0, &cap.a1, &offset);
                     let c = res.d2.sqrt() - cap.radius - clear_r - growth;
                     worst = worst.max(-c);
+                    if !moving {
+                        stuck_now = stuck_now.max(-c);
+                    }
                 }
             }
+            stuck = stuck_now;
             total += worst;
         }
         total * step
@@ -734,17 +749,24 @@ mod tests {
     /// no sphere bound.
     fn penetration_by_hand(s: &CheckSetup<'_>, v_b: &Vector3, samples: usize) -> Real {
         let step = (s.horizon - s.t0) / (samples - 1) as Real;
+        // Per time, the deepest shortfall of each pair; a structure's counts from then on.
+        let shortfall = |k: usize, obs: &Obstacle, eps: Real, cap: &CapsuleSnapshot| {
+            let t = s.t0 + step * k as Real;
+            let speed = obs.velocity.norm();
+            let off = obs.velocity * (1.0 - s.turn) * t - v_b * (t - s.t0);
+            let growth = (eps + s.turn * speed) * t + s.tube(cap.drift, t);
+            -exact_clearance(cap, obs, &off, margin_of(s, obs), growth)
+        };
         let mut total = 0.0;
         for k in 0..samples {
-            let t = s.t0 + step * k as Real;
             let mut worst: Real = 0.0;
             for (obs, &eps) in s.obstacles.iter().zip(s.eps_v) {
-                let speed = obs.velocity.norm();
-                let off = obs.velocity * (1.0 - s.turn) * t - v_b * (t - s.t0);
+                let structure = obs.velocity.norm() <= STATIC_SPEED;
                 for cap in s.capsules {
-                    let growth = (eps + s.turn * speed) * t + s.tube(cap.drift, t);
-                    let c = exact_clearance(cap, obs, &off, margin_of(s, obs), growth);
-                    worst = worst.max(-c);
+                    let held = if structure { 0..=k } else { k..=k };
+                    for j in held {
+                        worst = worst.max(shortfall(j, obs, eps, cap));
+                    }
                 }
             }
             total += worst;
@@ -795,6 +817,33 @@ mod tests {
     }
 
     #[test]
+    fn a_structure_holds_a_backup_that_runs_into_it() {
+        // A thin wall (2 cm) touching the robot at +x. Driving into it at 1 m/s, the rigid
+        // translation alone would come out on the far side within the horizon (shortfall back
+        // to 0, as a mover passing through would); a structure keeps the deepest one instead.
+        let caps = robot(); // radius 0.2 at the origin
+        let wall = |v: Vector3| pillar(0.21, 0.0, [0.01, 1.0], v);
+        let eps = [0.0];
+        let into = Vector3::new(1.0, 0.0, 0.0);
+        let penetration = |obs: &Obstacle| {
+            let s = setup(&caps, std::slice::from_ref(obs), &eps);
+            s.penetration(&into, 41)
+        };
+        // The same wall moving at twice the static threshold along its face: no hold.
+        let held = penetration(&wall(Vector3::zeros()));
+        let through = penetration(&wall(Vector3::new(0.0, 2.0 * STATIC_SPEED, 0.0)));
+        // Through: the shortfall rises to about the capsule's radius and falls back to 0 once
+        // the capsule is past (0.42 s); held: it rises the same way and stays at its deepest.
+        assert!(
+            through > 0.03 && held > 3.0 * through,
+            "held {held}, through {through}"
+        );
+        let still = [wall(Vector3::zeros())];
+        let s = setup(&caps, &still, &eps);
+        assert!(s.penetration(&Vector3::new(-1.0, 0.0, 0.0), 41) < 1e-12);
+    }
+
+    #[test]
     fn penetration_prefers_leaving_the_path_of_a_faster_obstacle() {
         // A ball at 1.5 m/s touching the robot from behind (-x): running ahead at 1 m/s keeps
         // the shortfall growing, standing still lets it pass through the robot (as predicted),
@@ -826,5 +875,17 @@ mod tests {
         };
         assert!(walled.penetration(&Vector3::new(1.0, 0.0, 0.0), 13) > ahead);
         assert_eq!(walled.penetration(&Vector3::new(0.0, 1.0, 0.0), 13), aside);
+    }
+
+    /// A static upright box (a pillar or a table leg) of half extents `h` centred at `(x, y)`.
+    fn pillar(x: Real, y: Real, h: [Real; 2], velocity: Vector3) -> Obstacle {
+        Obstacle::cuboid(
+            Point3::new(x, y, 0.6),
+            crate::math::Matrix3::identity(),
+            Vector3::new(h[0], h[1], 0.6),
+            crate::obstacle::CuboidModel::Exact,
+            velocity,
+        )
+        .unwrap()
     }
 }

@@ -828,32 +828,34 @@ fn order_candidates(
         );
     }
     let stop_wanted = committed.is_none_or(|v| v.norm() > 1e-12);
+    // Each direction's sine and cosine once per step (the sort below compares them often).
+    let dirs: [Vector3; ESCAPE_DIRECTIONS] = std::array::from_fn(escape_direction);
     let Some(r) = reference.try_normalize(1e-9) else {
         if stop_wanted {
             push(Vector3::zeros(), out);
         }
-        for k in 0..ESCAPE_DIRECTIONS {
-            push(velocity(&escape_direction(k)), out);
+        for d in &dirs {
+            push(velocity(d), out);
         }
         return n;
     };
     // Directions by decreasing cosine to the reference (insertion sort of 16 indices).
+    let cos: [Real; ESCAPE_DIRECTIONS] = std::array::from_fn(|k| dirs[k].dot(&r));
     let mut order: [usize; ESCAPE_DIRECTIONS] = std::array::from_fn(|k| k);
-    let cos = |k: usize| escape_direction(k).dot(&r);
     for i in 1..ESCAPE_DIRECTIONS {
         let mut j = i;
-        while j > 0 && cos(order[j]) > cos(order[j - 1]) {
+        while j > 0 && cos[order[j]] > cos[order[j - 1]] {
             order.swap(j, j - 1);
             j -= 1;
         }
     }
     let mut stopped = !stop_wanted;
     for k in order {
-        if !stopped && cos(k) < STOP_BEFORE_COSINE {
+        if !stopped && cos[k] < STOP_BEFORE_COSINE {
             push(Vector3::zeros(), out);
             stopped = true;
         }
-        push(velocity(&escape_direction(k)), out);
+        push(velocity(&dirs[k]), out);
     }
     if !stopped {
         push(Vector3::zeros(), out);
