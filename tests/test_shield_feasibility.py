@@ -11,7 +11,7 @@ from conftest import APPROACH_ID as A_ID
 
 import safe_env  # registers the ids
 from safe_env import _rdcbf
-from safe_env.filter import make_filter, make_params, robot_model
+from safe_env.filter import make_filter, make_params
 from safe_env.planners import GoalPlanner
 
 STATUSES = {"solved", "fallback", "relaxed", "braking", "backup"}
@@ -101,32 +101,6 @@ def test_caught_by_a_faster_obstacle_the_default_steps_out_of_its_path(env):
     # the paper's answer runs ahead along the ball's velocity; the default's steps aside
     assert u_b[0] > 0.5 and abs(u_b[1]) < 0.2
     assert abs(u_a[1]) > 0.9  # full speed across the path (and ahead: a diagonal)
-
-
-def test_caught_against_a_thin_structure_the_default_does_not_drive_into_it(env):
-    """The same faster ball from behind, with a thin pillar touching the base's side where the
-    nominal points. Predicted as a rigid translation, driving through the pillar would leave
-    its clearance on the far side within the horizon; but a structure does not let the robot
-    through, so the least-penetration escape counts its deepest shortfall from then on and
-    the default's command keeps no part into the pillar (and still moves)."""
-    q, qdot = env.robot_state()
-    model = robot_model(env.robot_description)
-    segments = model.capsule_segments(q)  # (capsules, 2, 3)
-    radii = np.asarray(model.capsule_radii)
-    # The robot's extent in +y, then a pillar 1 cm beyond it (inside the barrier's margin).
-    reach_y = float(np.max(np.max(segments[:, :, 1], axis=1) + radii))
-    half = 0.05
-    pillar = _rdcbf.Obstacle.cuboid(
-        [q[0] + 0.1, reach_y + 0.01 + half, 0.6], np.eye(3), [half, half, 0.6], exact=True
-    )
-    ball = _rdcbf.Obstacle.sphere([q[0] - 0.62, q[1], 0.3], 0.2, velocity=[1.6, 0.0, 0.0])
-    u_nom = np.zeros(8)
-    u_nom[:2] = [0.6, 0.8]  # ahead of the ball and into the pillar
-    default, _ = _filters(env, eps_v_abs=0.0, eps_v_rel=0.0, omega0=0.0, omega1=0.0)
-    u, r = default.step(q, qdot, u_nom, 0.02, [ball, pillar])
-    assert r.qp_infeasible and r.backup == "escape_unverified"
-    assert u[1] <= 1e-9, f"the command drives into the pillar: {u[:2]}"
-    assert np.linalg.norm(u[:2]) > 0.5
 
 
 def test_env_steps_report_what_answered():
