@@ -84,6 +84,33 @@ def test_a_fast_head_on_obstacle_makes_the_default_escape(env):
     assert d["status"] == "backup" and d["backup"] == "escape" and d["qp_status"] == r_a.qp_status
 
 
+def test_herded_by_a_slower_head_on_obstacle_the_default_steps_aside(env):
+    """Driving at 1 m/s toward a ball coming at 0.4 m/s: the CBF-QP's least change of the
+    nominal is to back away ahead of it at its speed, verified at every step, which can herd
+    the robot into a dead end beyond the horizon. Wherever the paper's filter retreats, the
+    default applies a verified escape that keeps more of the nominal's direction instead."""
+    q, qdot = env.robot_state()
+    u_nom = np.zeros(8)
+    u_nom[1] = 1.0
+    escapes = 0
+    for gap in np.arange(0.55, 1.2, 0.025):
+        default, paper = _filters(env)
+        ball = [_rdcbf.Obstacle.sphere([q[0], q[1] + gap, 0.6], 0.25, velocity=[0.0, -0.4, 0.0])]
+        u_a, r_a = default.step(q, qdot, u_nom, 0.02, ball)
+        u_b, _ = paper.step(q, qdot, u_nom, 0.02, ball)
+        if u_b[1] >= -0.05:  # the paper's filter does not retreat here
+            continue
+        # the retreat is never applied; where an escape verifies, it keeps more of the nominal
+        assert r_a.backup != "qp_verified", (gap, u_b[:2])
+        if r_a.backup == "escape":
+            escapes += 1
+            assert r_a.backup_survival == pytest.approx(default.params.backup_horizon)
+            cosine = u_a[1] / np.linalg.norm(u_a[:2])
+            assert cosine > u_b[1] / np.linalg.norm(u_b[:2]), (gap, u_a[:2], u_b[:2])
+            assert np.linalg.norm(u_a[:2]) > 0.9 and np.allclose(u_a[2:], 0.0)
+    assert escapes >= 3, "no distance made the default step aside"
+
+
 def test_caught_by_a_faster_obstacle_the_default_steps_out_of_its_path(env):
     """A ball faster than the base, already inside the clearance from behind: no command keeps
     its barrier and every escape fails at once. The QP's least violation runs ahead of it (the

@@ -409,7 +409,9 @@ impl Filter {
     }
 
     /// The gatekeeper: keeps the QP's answer `u_qp` if an escape is verified from the state it
-    /// leads to, else applies a verified escape from now (module [`crate::backup`]).
+    /// leads to, else applies a verified escape from now (module [`crate::backup`]). An answer
+    /// that retreats against the nominal gives way to a verified escape from now that keeps
+    /// more of the nominal's direction (docs/architecture.md, "Herding").
     fn gatekeeper(
         &mut self,
         q: &VectorN,
@@ -482,13 +484,6 @@ impl Filter {
             turn: p.backup_turn,
             workspace: workspace.map(|w| (base(&q_next), w)),
         };
-        for v in candidates {
-            if after.verifies(v) {
-                b.committed = Some(*v);
-                return Ok((*u_qp, BackupUse::QpVerified, after.horizon));
-            }
-        }
-
         let now = CheckSetup {
             capsules: &b.now,
             t0: 0.0,
@@ -498,6 +493,46 @@ impl Filter {
             workspace: workspace.map(|w| (base(q), w)),
             ..after
         };
+        // A QP answer that drives the base back against the nominal (a mover coming head on,
+        // say) is herded: retreating ahead of the mover keeps its barrier but can lead into a
+        // dead end farther than the horizon. A verified escape from now that leaves less of
+        // the caller's direction behind replaces it.
+        // Drive the base at v and hold the arm, cancelling the estimated disturbance.
+        let command = |v: &Vector3| {
+            let mut escape = -d_hat;
+            escape[0] += v.x;
+            escape[1] += v.y;
+            escape.zip_zip_map(lo, hi, |x, l, h| x.max(l).min(h))
+        };
+        let qp_base = Vector3::new(u_qp[0], u_qp[1], 0.0);
+        let cosine = |v: &Vector3| match (v.try_normalize(1e-9), reference.try_normalize(1e-9)) {
+            (Some(a), Some(r)) => a.dot(&r),
+            _ => 0.0,
+        };
+        let qp_cosine = cosine(&qp_base);
+        if qp_cosine < 0.0 && qp_base.norm() > HERDED_SPEED {
+            // The QP's answer kept every barrier: the escape replacing it keeps the margin from
+            // structures too (the escapes of the search below may use it, see `static_margin`).
+            let aside = CheckSetup {
+                static_margin: p.margin,
+                ..now
+            };
+            if let Some(v) = candidates
+                .iter()
+                .filter(|v| v.norm() > 1e-9 && cosine(v) > qp_cosine)
+                .find(|v| aside.verifies(v))
+            {
+                b.committed = Some(*v);
+                return Ok((command(v), BackupUse::Escape, now.horizon));
+            }
+        }
+        for v in candidates {
+            if after.verifies(v) {
+                b.committed = Some(*v);
+                return Ok((*u_qp, BackupUse::QpVerified, after.horizon));
+            }
+        }
+
         // The verified escape from now closest to the nominal direction (the least change of
         // what the caller wants; the committed one is not preferred here: re-committing to the
         // same retreat lets an obstacle herd the robot ahead of it).
@@ -543,13 +578,6 @@ impl Filter {
                 }
                 (best.0, best.1, false)
             }
-        };
-        // Drive the base at v and hold the arm, cancelling the estimated disturbance.
-        let command = |v: &Vector3| {
-            let mut escape = -d_hat;
-            escape[0] += v.x;
-            escape[1] += v.y;
-            escape.zip_zip_map(lo, hi, |x, l, h| x.max(l).min(h))
         };
         let escape = command(&v);
         if verified {
@@ -788,6 +816,9 @@ fn qp_settings(params: &FilterParams) -> QpSettings {
 /// Times at which [`CheckSetup::penetration`] measures an escape that fails at once (every
 /// 0.05 s over the default 0.6 s horizon).
 const PENETRATION_SAMPLES: usize = 13;
+
+/// The base speed (m/s) above which a QP answer against the nominal counts as a retreat.
+const HERDED_SPEED: Real = 0.05;
 
 /// The share of `backup_buffer` the QP's answer must leave from static obstacles: they do not
 /// move, but between two steps the posture and the escape's speed (through `d_hat`) change a
