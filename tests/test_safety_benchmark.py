@@ -529,3 +529,25 @@ def test_video_of_the_worst_episodes(standin, tmp_path):
         list((out / "videos").glob("worst01_easy_s0_none.*")) if (out / "videos").is_dir() else []
     )
     assert (videos and "[video](videos/" in report) or "Videos skipped" in report
+
+
+def test_merge_replaces_a_rerun_variant_and_keeps_the_others(standin, tmp_path):
+    """Run two variants, rerun one into another folder: the merge has the first run's other
+    variant, the rerun's episodes of the rerun one, and the paired table between them."""
+    both, again, merged = tmp_path / "both", tmp_path / "again", tmp_path / "merged"
+    argv = [*TINY, "--tiers", "easy", "--max-steps", "5"]
+    sb.main([*argv, "--variants", "none", "rdcbf", "--out", str(both)])
+    sb.main([*argv, "--variants", "rdcbf", "--max-steps", "3", "--out", str(again)])
+    assert sb.main(["--merge", str(both), str(again), "--out", str(merged)]) == merged / "report.md"
+    rows = read_csv(merged / "episodes.csv")
+    assert [(r["variant"], r["steps"]) for r in rows] == [("none", "5"), ("rdcbf", "3")]
+    paired = read_csv(merged / "paired.csv")
+    assert [(p["reference"], p["variant"]) for p in paired] == [("none", "rdcbf")]
+    report = (merged / "report.md").read_text(encoding="utf-8")
+    assert "--merge" in report and "## Paired against `none`" in report
+    meta = json.loads((merged / "results.json").read_text(encoding="utf-8"))["meta"]
+    assert len(meta["merged_from"]) == 2 and "--max-steps 3" in meta["merged_from"][1]
+    with pytest.raises(SystemExit):
+        sb.main(["--merge", str(both)])  # no --out
+    with pytest.raises(SystemExit):
+        sb.main(["--merge", str(tmp_path / "nowhere"), "--out", str(merged)])

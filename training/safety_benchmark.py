@@ -56,6 +56,11 @@ crash writes every file from the episodes already finished.
 reruns one episode, prints its per-step summary (shield statuses and what the backup check did,
 collisions), with ``--detail`` every step of a window (the closest pair, the base's position
 and commands), and optionally renders it (``MUJOCO_GL=osmesa`` unless set).
+
+``python -m training.safety_benchmark --merge DIR [DIR ...] --out OUT`` writes one report from
+finished report folders (:func:`merge_runs`): a rerun of one variant after a change replaces
+that variant's episodes of the earlier run, the other variants' kept, and the paired
+comparison is made against them.
 """
 
 from __future__ import annotations
@@ -1007,6 +1012,52 @@ def write_outputs(
     return path
 
 
+def _episode_key(record: Mapping[str, Any]) -> tuple[Any, ...]:
+    """What identifies one episode across runs (the scenario's name carries the stress-test
+    speed factor)."""
+    return tuple(record.get(k) for k in ("tier", "seed", "family", "variant", "planner"))
+
+
+def merge_runs(folders: Sequence[str | Path], out: str | Path) -> Path:
+    """One report from several report folders: their episodes in the order of the folders,
+    a later folder's episode replacing an earlier one's with the same tier, seed, family,
+    variant and planner (a rerun of one variant after a change updates the earlier run, the
+    other variants' episodes kept). Each folder needs ``results.json`` (its metadata) and
+    ``episodes.jsonl``; returns the path of the merged ``report.md``."""
+    merged: dict[tuple[Any, ...], dict[str, Any]] = {}
+    metas: list[dict[str, Any]] = []
+    for folder in map(Path, folders):
+        results, jsonl = folder / "results.json", folder / "episodes.jsonl"
+        for path in (results, jsonl):
+            if not path.is_file():
+                raise ValueError(f"--merge: {folder} has no {path.name}")
+        metas.append(json.loads(results.read_text(encoding="utf-8")).get("meta") or {})
+        with open(jsonl, encoding="utf-8") as f:
+            for line in f:
+                if line.strip():
+                    # JSON had no NaN or inf: the nulls written for them read back as NaN
+                    record = {k: math.nan if v is None else v for k, v in json.loads(line).items()}
+                    merged[_episode_key(record)] = record
+    first = metas[0]
+    keep = ("tiers", "scenarios", "seeds", "families", "generator", "obstacle_speed")
+    meta: dict[str, Any] = {k: first.get(k) for k in keep if k in first}
+    records = list(merged.values())
+    meta |= {
+        "command": ["python", "-m", MODULE, "--merge", *map(str, folders), "--out", str(out)],
+        "merged_from": [shlex.join(m.get("command") or [MODULE]) for m in metas],
+        "variants": list(dict.fromkeys(r["variant"] for r in records)),
+        "planners": list(dict.fromkeys(r["planner"] for r in records)),
+        "machine": first.get("machine") or {},
+        "workers": "see the merged runs",
+        "episodes_planned": len(records),
+        "wall_seconds": sum(float(m.get("wall_seconds") or 0.0) for m in metas),
+        "status": "complete"
+        if all(m.get("status") == "complete" for m in metas)
+        else "merged from incomplete runs",
+    }
+    return write_outputs(Path(out), records, meta)
+
+
 # ---------------------------------------------------------------------------------- benchmark
 
 
@@ -1324,6 +1375,15 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="FIRST:LAST",
         help="with --replay: print every step from FIRST to LAST (numbers from 1)",
     )
+    p.add_argument(
+        "--merge",
+        nargs="+",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="write one report (--out) from these report folders instead of running; a later "
+        "folder's episode replaces an earlier one's of the same tier, seed, variant and planner",
+    )
     p.add_argument("--no-progress", action="store_true")
     add_executor_arguments(p)
     return p
@@ -1347,6 +1407,14 @@ def main(argv: Sequence[str] | None = None) -> Path | dict[str, Any]:
             raise ValueError(
                 f"--obstacle-speed must be a positive number, got {args.obstacle_speed}"
             )
+        if args.merge is not None:
+            if args.out is None:
+                raise ValueError("--merge needs --out, the folder of the merged report")
+            if args.replay is not None:
+                raise ValueError("--merge and --replay exclude each other")
+            path = merge_runs(args.merge, args.out)
+            print(f"report: {path}")
+            return path
         generate, difficulties, families = load_generator()
         if args.replay is not None:
             tier, seed_text, label = args.replay
