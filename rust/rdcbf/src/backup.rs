@@ -174,42 +174,33 @@ impl CheckSetup<'_> {
             }
         }
         for (obs, &eps_v) in self.obstacles.iter().zip(self.eps_v) {
-            let Prediction {
-                centre,
-                bound,
-                velocity,
-                eps_v,
-                moving,
-                clear_r,
-                sphere_r,
-            } = self.predict(obs, eps_v);
-            let rel_speed = (velocity - v_b).norm();
-            let tolerance = if moving {
+            let pr = self.predict(obs, eps_v);
+            let rel_speed = (pr.velocity - v_b).norm();
+            let tolerance = if pr.moving {
                 self.tolerance + self.moving_buffer
             } else {
                 self.tolerance + self.static_buffer
             };
             for cap in self.capsules {
-                let rate = rel_speed + eps_v + cap.drift;
+                let rate = rel_speed + pr.eps_v + cap.drift;
                 // The walk need go no further than the earliest failure found so far.
                 let end = verdict.survival;
                 if end <= self.t0 {
                     break;
                 }
                 // Whole-horizon cull on the bounding spheres at t0.
-                let off0 = velocity * self.t0;
-                let sphere_gap = (cap.centre - centre - off0).norm() - cap.reach - bound - sphere_r;
-                let growth0 = eps_v * self.t0 + self.tube(cap.drift, self.t0);
+                let sphere_gap = pr.sphere_gap(cap, &(pr.velocity * self.t0));
+                let growth0 = pr.eps_v * self.t0 + self.tube(cap.drift, self.t0);
                 if sphere_gap - growth0 - rate * (end - self.t0) >= tolerance {
                     continue;
                 }
                 let (t_fail, c_min) = self.walk(
                     cap,
                     obs,
-                    (clear_r, tolerance),
-                    (centre, bound + sphere_r),
-                    (&velocity, v_b),
-                    eps_v,
+                    (pr.clear_r, tolerance),
+                    (pr.centre, pr.bound + pr.sphere_r),
+                    (&pr.velocity, v_b),
+                    pr.eps_v,
                     rate,
                     end,
                 );
@@ -259,30 +250,20 @@ impl CheckSetup<'_> {
                 worst = worst.max(out_x.hypot(out_y));
             }
             for (obs, &eps_v) in self.obstacles.iter().zip(self.eps_v) {
-                let Prediction {
-                    centre,
-                    bound,
-                    velocity,
-                    eps_v,
-                    moving,
-                    clear_r,
-                    sphere_r,
-                } = self.predict(obs, eps_v);
-                let offset = velocity * t - v_b * (t - self.t0);
+                let pr = self.predict(obs, eps_v);
+                let offset = pr.velocity * t - v_b * (t - self.t0);
                 for cap in self.capsules {
-                    let growth = eps_v * t + self.tube(cap.drift, t);
-                    let sphere =
-                        (cap.centre - centre - offset).norm() - cap.reach - bound - sphere_r;
+                    let growth = pr.eps_v * t + self.tube(cap.drift, t);
                     // The spheres' gap bounds the clearance from below: no shortfall beyond
                     // what is already counted (for a structure, what it already holds).
-                    let counted = if moving { worst } else { stuck_now };
-                    if sphere - growth >= -counted {
+                    let counted = if pr.moving { worst } else { stuck_now };
+                    if pr.sphere_gap(cap, &offset) - growth >= -counted {
                         continue;
                     }
                     let res = obs.closest_to_segment(&cap.a0, &cap.a1, &offset);
-                    let c = res.d2.sqrt() - cap.radius - clear_r - growth;
+                    let c = res.d2.sqrt() - cap.radius - pr.clear_r - growth;
                     worst = worst.max(-c);
-                    if !moving {
+                    if !pr.moving {
                         stuck_now = stuck_now.max(-c);
                     }
                 }
@@ -380,6 +361,15 @@ struct Prediction {
     clear_r: Real,
     /// The same for the bounding spheres (whose radius includes the obstacle's).
     sphere_r: Real,
+}
+
+impl Prediction {
+    /// The gap between `cap`'s bounding sphere and the obstacle's, shifted by `offset` (the
+    /// obstacle's motion relative to the capsule's), beyond `sphere_r`: a lower bound on the
+    /// pair's clearance before the uncertainty growth.
+    fn sphere_gap(&self, cap: &CapsuleSnapshot, offset: &Vector3) -> Real {
+        (cap.centre - self.centre - offset).norm() - cap.reach - self.bound - self.sphere_r
+    }
 }
 
 /// The time a point at `x` moving at `v` takes to leave `[lo, hi]` (`+inf` if it never does, 0

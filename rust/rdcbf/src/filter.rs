@@ -493,10 +493,6 @@ impl Filter {
             workspace: workspace.map(|w| (base(q), w)),
             ..after
         };
-        // A QP answer that drives the base back against the nominal (a mover coming head on,
-        // say) is herded: retreating ahead of the mover keeps its barrier but can lead into a
-        // dead end farther than the horizon. A verified escape from now that leaves less of
-        // the caller's direction behind replaces it.
         // Drive the base at v and hold the arm, cancelling the estimated disturbance.
         let command = |v: &Vector3| {
             let mut escape = -d_hat;
@@ -504,11 +500,16 @@ impl Filter {
             escape[1] += v.y;
             escape.zip_zip_map(lo, hi, |x, l, h| x.max(l).min(h))
         };
-        let qp_base = Vector3::new(u_qp[0], u_qp[1], 0.0);
-        let cosine = |v: &Vector3| match (v.try_normalize(1e-9), reference.try_normalize(1e-9)) {
+        // A QP answer that drives the base back against the nominal (a mover coming head on,
+        // say) is herded: retreating ahead of the mover keeps its barrier but can lead into a
+        // dead end farther than the horizon. A verified escape from now that leaves less of
+        // the caller's direction behind replaces it.
+        let nominal = reference.try_normalize(1e-9);
+        let cosine = |v: &Vector3| match (v.try_normalize(1e-9), nominal) {
             (Some(a), Some(r)) => a.dot(&r),
             _ => 0.0,
         };
+        let qp_base = Vector3::new(u_qp[0], u_qp[1], 0.0);
         let qp_cosine = cosine(&qp_base);
         if qp_cosine < 0.0 && qp_base.norm() > HERDED_SPEED {
             // The QP's answer kept every barrier: the escape replacing it keeps the margin from
