@@ -551,3 +551,7 @@ def test_merge_replaces_a_rerun_variant_and_keeps_the_others(standin, tmp_path):
         sb.main(["--merge", str(both)])  # no --out
     with pytest.raises(SystemExit):
         sb.main(["--merge", str(tmp_path / "nowhere"), "--out", str(merged)])
+    faster = tmp_path / "faster"
+    sb.main([*argv, "--variants", "rdcbf", "--obstacle-speed", "1.5", "--out", str(faster)])
+    with pytest.raises(ValueError, match="obstacle-speed"):
+        sb.merge_runs([both, faster], merged)

@@ -641,6 +641,17 @@ def paired_difference(b: int, c: int, n: int, z: float = 1.96) -> tuple[float, f
 PAIRED_OUTCOMES = ("success", "collided")
 
 
+def _scenario_key(record: Mapping[str, Any]) -> tuple[str, str, int, str]:
+    """What identifies one scenario and nominal within a run: tier, planner, seed, family (a
+    run has one obstacle-speed factor)."""
+    return (
+        str(record["tier"]),
+        str(record["planner"]),
+        int(record["seed"]),
+        str(record.get("family") or ""),
+    )
+
+
 def paired_comparison(
     records: Sequence[Mapping[str, Any]], reference: str | None = None
 ) -> list[dict[str, Any]]:
@@ -662,14 +673,11 @@ def paired_comparison(
     elif reference not in variants:
         raise ValueError(f"reference={reference!r} is not a variant of the records: {variants}")
 
-    def key(r: Mapping[str, Any]) -> tuple[str, str, int, str]:
-        return (str(r["tier"]), str(r["planner"]), int(r["seed"]), str(r.get("family") or ""))
-
-    base = {key(r): r for r in ok if r["variant"] == reference}
+    base = {_scenario_key(r): r for r in ok if r["variant"] == reference}
     rows: dict[tuple[str, str, str], dict[str, Any]] = {}
     for r in ok:
         variant = str(r["variant"])
-        ref = base.get(key(r))
+        ref = base.get(_scenario_key(r))
         if variant == reference or ref is None:
             continue
         row = rows.setdefault(
@@ -1012,18 +1020,14 @@ def write_outputs(
     return path
 
 
-def _episode_key(record: Mapping[str, Any]) -> tuple[Any, ...]:
-    """What identifies one episode across runs (the scenario's name carries the stress-test
-    speed factor)."""
-    return tuple(record.get(k) for k in ("tier", "seed", "family", "variant", "planner"))
-
-
 def merge_runs(folders: Sequence[str | Path], out: str | Path) -> Path:
     """One report from several report folders: their episodes in the order of the folders,
     a later folder's episode replacing an earlier one's with the same tier, seed, family,
     variant and planner (a rerun of one variant after a change updates the earlier run, the
     other variants' episodes kept). Each folder needs ``results.json`` (its metadata) and
-    ``episodes.jsonl``; returns the path of the merged ``report.md``."""
+    ``episodes.jsonl``, and all must share one ``--obstacle-speed`` (episodes carry no speed
+    factor, so runs at different speeds cannot be told apart); returns the path of the merged
+    ``report.md``."""
     merged: dict[tuple[Any, ...], dict[str, Any]] = {}
     metas: list[dict[str, Any]] = []
     for folder in map(Path, folders):
@@ -1037,7 +1041,10 @@ def merge_runs(folders: Sequence[str | Path], out: str | Path) -> Path:
                 if line.strip():
                     # JSON had no NaN or inf: the nulls written for them read back as NaN
                     record = {k: math.nan if v is None else v for k, v in json.loads(line).items()}
-                    merged[_episode_key(record)] = record
+                    merged[(*_scenario_key(record), str(record["variant"]))] = record
+    speeds = {float(m.get("obstacle_speed") or 1.0) for m in metas}
+    if len(speeds) > 1:
+        raise ValueError(f"--merge: the runs have different --obstacle-speed: {sorted(speeds)}")
     first = metas[0]
     keep = ("tiers", "scenarios", "seeds", "families", "generator", "obstacle_speed")
     meta: dict[str, Any] = {k: first.get(k) for k in keep if k in first}
