@@ -839,6 +839,12 @@ const STOP_BEFORE_COSINE: Real = 1.0;
 /// directions by their angle to `reference` (the nominal base velocity: the escape that
 /// changes the caller's command least comes first), standing still at [`STOP_BEFORE_COSINE`] (or
 /// first, when `reference` is zero). `velocity` maps a unit direction to its escape velocity.
+///
+/// Everything after the committed escape is the full set, standing still included when it is
+/// the committed one: the search from now skips the committed slot (the gatekeeper's step 4),
+/// and a committed stop that was not also in its own place was never tried there again. A robot
+/// waiting for traffic then lost its verified wait as soon as the QP's answer failed, and was
+/// left to the unverified ranking (`gen-easy-mixed-1324` and `gen-hard-mixed-1744` collided so).
 fn order_candidates(
     committed: Option<Vector3>,
     reference: &Vector3,
@@ -859,13 +865,10 @@ fn order_candidates(
             out,
         );
     }
-    let stop_wanted = committed.is_none_or(|v| v.norm() > 1e-12);
     // Each direction's sine and cosine once per step (the sort below compares them often).
     let dirs: [Vector3; ESCAPE_DIRECTIONS] = std::array::from_fn(escape_direction);
     let Some(r) = reference.try_normalize(1e-9) else {
-        if stop_wanted {
-            push(Vector3::zeros(), out);
-        }
+        push(Vector3::zeros(), out);
         for d in &dirs {
             push(velocity(d), out);
         }
@@ -881,7 +884,7 @@ fn order_candidates(
             j -= 1;
         }
     }
-    let mut stopped = !stop_wanted;
+    let mut stopped = false;
     for k in order {
         if !stopped && cos[k] < STOP_BEFORE_COSINE {
             push(Vector3::zeros(), out);
@@ -1020,6 +1023,35 @@ mod tests {
             .map(|u| u.name())
             .collect();
         assert_eq!(escaped, ["escape", "escape_unverified"]);
+    }
+
+    #[test]
+    fn the_candidates_after_the_committed_one_are_the_full_set() {
+        let v = |x: Real, y: Real| Vector3::new(x, y, 0.0);
+        let unit = |d: &Vector3| *d;
+        let mut out = [Vector3::zeros(); ESCAPE_DIRECTIONS + 2];
+        let uncommitted = {
+            let n = order_candidates(None, &v(0.3, -1.0), &mut out, unit);
+            out[..n].to_vec()
+        };
+        assert_eq!(uncommitted.len(), ESCAPE_DIRECTIONS + 1);
+        assert_eq!(uncommitted.iter().filter(|c| c.norm() == 0.0).count(), 1);
+        for committed in [v(0.0, 0.0), v(1.0, 0.0), v(0.6, -0.8)] {
+            for reference in [v(0.3, -1.0), v(0.0, 0.0)] {
+                let n = order_candidates(Some(committed), &reference, &mut out, unit);
+                assert_eq!(out[0], committed.try_normalize(1e-12).unwrap_or_default());
+                let rest = &out[1..n];
+                assert_eq!(rest.len(), ESCAPE_DIRECTIONS + 1, "committed {committed:?}");
+                // Standing still keeps its place, also when it is the committed escape.
+                assert!(
+                    rest.iter().any(|c| c.norm() == 0.0),
+                    "committed {committed:?}"
+                );
+                if reference.norm() > 0.0 {
+                    assert_eq!(rest, &uncommitted[..]);
+                }
+            }
+        }
     }
 
     #[test]
