@@ -165,3 +165,20 @@ def test_paper_filter_never_reports_a_backup():
                 break
     finally:
         env.close()
+
+
+@pytest.mark.parametrize(("tier", "seed"), [("easy", 1324), ("hard", 1744)])
+def test_a_robot_waiting_for_traffic_keeps_its_verified_stop(tier, seed):
+    """The two generated episodes the default collided in until the committed-stop fix
+    (README, "What the committed-stop fix fixed"): the robot stood waiting, standing still
+    committed, and lost that verified wait when the QP's answer stopped verifying, because the
+    search from now skipped the committed slot, where alone standing still was listed. They
+    collided for 17 and 77 steps then; the unit test `the_candidates_after_the_committed_one_are
+    _the_full_set` (filter.rs) checks the ordering itself."""
+    from training import safety_benchmark as sb
+
+    task = sb.EpisodeTask(0, tier, seed, sb.parse_variant("rdcbf"))
+    record = sb.run_task(task)
+    assert not record.get("error"), record.get("error")
+    assert record["collision_steps"] == 0 and not record["collided"], record
+    assert record["success"], record
