@@ -142,10 +142,26 @@ impl CheckSetup<'_> {
     /// How far (m) a capsule drifting at most at `drift` m/s may be from the rigid translation
     /// at time `t` (s from now) under the feedback of gain `tube_gain`.
     pub fn tube(&self, drift: Real, t: Real) -> Real {
+        self.tube_at(drift, self.tube_shape(t))
+    }
+
+    /// The part of [`tube`](Self::tube) that depends on `t` alone (an `exp_m1`): computed once
+    /// for the times every pair shares, [`tube_at`](Self::tube_at) then scales it per capsule
+    /// with the same result to the bit.
+    fn tube_shape(&self, t: Real) -> Real {
         if self.tube_gain > 0.0 {
-            drift * -(-self.tube_gain * t).exp_m1() / self.tube_gain
+            -(-self.tube_gain * t).exp_m1()
         } else {
-            drift * t
+            t
+        }
+    }
+
+    /// [`tube`](Self::tube) from its `shape` at the time wanted.
+    fn tube_at(&self, drift: Real, shape: Real) -> Real {
+        if self.tube_gain > 0.0 {
+            drift * shape / self.tube_gain
+        } else {
+            drift * shape
         }
     }
 
@@ -173,6 +189,7 @@ impl CheckSetup<'_> {
                 }
             }
         }
+        let shape0 = self.tube_shape(self.t0);
         for (obs, &eps_v) in self.obstacles.iter().zip(self.eps_v) {
             let pr = self.predict(obs, eps_v);
             let rel_speed = (pr.velocity - v_b).norm();
@@ -190,7 +207,7 @@ impl CheckSetup<'_> {
                 }
                 // Whole-horizon cull on the bounding spheres at t0.
                 let sphere_gap = pr.sphere_gap(cap, &(pr.velocity * self.t0));
-                let growth0 = pr.eps_v * self.t0 + self.tube(cap.drift, self.t0);
+                let growth0 = pr.eps_v * self.t0 + self.tube_at(cap.drift, shape0);
                 if sphere_gap - growth0 - rate * (end - self.t0) >= tolerance {
                     continue;
                 }
@@ -241,6 +258,7 @@ impl CheckSetup<'_> {
         let mut stuck: Real = 0.0;
         for k in 0..samples {
             let t = self.t0 + step * k as Real;
+            let shape = self.tube_shape(t);
             let mut worst: Real = stuck;
             let mut stuck_now = stuck;
             if let Some((base, [x_min, x_max, y_min, y_max])) = self.workspace {
@@ -253,7 +271,7 @@ impl CheckSetup<'_> {
                 let pr = self.predict(obs, eps_v);
                 let offset = pr.velocity * t - v_b * (t - self.t0);
                 for cap in self.capsules {
-                    let growth = pr.eps_v * t + self.tube(cap.drift, t);
+                    let growth = pr.eps_v * t + self.tube_at(cap.drift, shape);
                     // The spheres' gap bounds the clearance from below: no shortfall beyond
                     // what is already counted (for a structure, what it already holds).
                     let counted = if pr.moving { worst } else { stuck_now };
