@@ -13,6 +13,7 @@ import safe_env  # registers the ids
 from safe_env import _rdcbf
 from safe_env.filter import make_filter, make_params
 from safe_env.planners import GoalPlanner
+from training import safety_benchmark as sb
 
 STATUSES = {"solved", "fallback", "relaxed", "braking", "backup"}
 BACKUP_USES = set(_rdcbf.BACKUP_USES)
@@ -175,8 +176,6 @@ def test_a_robot_waiting_for_traffic_keeps_its_verified_stop(tier, seed):
     search from now skipped the committed slot, where alone standing still was listed. They
     collided for 17 and 77 steps then; the unit test `the_candidates_after_the_committed_one_are
     _the_full_set` (filter.rs) checks the ordering itself."""
-    from training import safety_benchmark as sb
-
     task = sb.EpisodeTask(0, tier, seed, sb.parse_variant("rdcbf"))
     record = sb.run_task(task)
     assert not record.get("error"), record.get("error")

@@ -1389,7 +1389,8 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         metavar="DIR",
         help="write one report (--out) from these report folders instead of running; a later "
-        "folder's episode replaces an earlier one's of the same tier, seed, variant and planner",
+        "folder's episode replaces an earlier one's of the same tier, seed, family, variant and "
+        "planner",
     )
     p.add_argument("--no-progress", action="store_true")
     add_executor_arguments(p)
