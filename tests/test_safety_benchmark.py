@@ -396,6 +396,7 @@ def record(**kw: Any) -> dict[str, Any]:
         "h_min": 0.1,
         "infeasible_steps": 0,
         "backup_steps": 0,
+        "unverified_steps": 0,
         "status_solved": 100,
         "filter_us_p50": 10.0,
         "filter_us_p99": 30.0,
@@ -408,7 +409,14 @@ def record(**kw: Any) -> dict[str, Any]:
 def test_aggregation_on_hand_made_records():
     records = [
         record(seed=0, collided=True, collision_steps=4, success=False, min_distance=-0.02),
-        record(seed=1, infeasible_steps=10, backup_steps=5, status_backup=5, filter_us_p50=20.0),
+        record(
+            seed=1,
+            infeasible_steps=10,
+            backup_steps=5,
+            unverified_steps=3,
+            status_backup=5,
+            filter_us_p50=20.0,
+        ),
         record(seed=2, steps=200, timed_out=True, success=False, h_min=math.inf),
         record(seed=3, error="ValueError: x", steps=0),
         record(variant="none", shielded=False, h_min=math.nan, filter_us_p50=math.nan),
@@ -430,6 +438,9 @@ def test_aggregation_on_hand_made_records():
     assert (hard["success"], hard["safe_success"]) == (1, 0)
     assert c["infeasible_rate"] == pytest.approx(10 / 400)
     assert c["backup_rate"] == pytest.approx(5 / 400) and c["status_backup"] == 5
+    assert (c["unverified_steps"], c["unverified_episodes"]) == (3, 1)
+    assert c["unverified_rate"] == pytest.approx(3 / 400)
+    assert sb._unverified_text(c) == "0.75% (1)"
     assert c["min_distance"] == -0.02 and c["min_distance_median"] == pytest.approx(0.3)
     assert c["h_min"] == 0.1 and c["h_min_median"] == pytest.approx(0.1)
     assert c["filter_us_p50"] == pytest.approx(10.0)
@@ -439,6 +450,11 @@ def test_aggregation_on_hand_made_records():
     worst = sb.worst_episodes(records, k=3)
     assert [(r["tier"], r["seed"]) for r in worst] == [("easy", 0), ("hard", 0), ("easy", 1)]
     assert all(not r["error"] for r in sb.worst_episodes(records))
+    # A run from before the column existed (merged): unknown, not zero.
+    old = {k: v for k, v in record().items() if k != "unverified_steps"}
+    mixed = sb.cell("easy", "rdcbf", "goal", [old, record(unverified_steps=2)])
+    assert math.isnan(mixed["unverified_steps"]) and math.isnan(mixed["unverified_episodes"])
+    assert sb._unverified_text(mixed) == "-"
     empty = sb.cell("easy", "none", "goal", [], failed=2)
     assert empty["episodes"] == 0 and math.isnan(empty["collided_rate"])
 

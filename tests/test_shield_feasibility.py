@@ -14,6 +14,7 @@ from safe_env import _rdcbf
 from safe_env.filter import make_filter, make_params
 from safe_env.planners import GoalPlanner
 from training import safety_benchmark as sb
+from training.tally import UNVERIFIED_BACKUPS
 
 STATUSES = {"solved", "fallback", "relaxed", "braking", "backup"}
 BACKUP_USES = set(_rdcbf.BACKUP_USES)
@@ -181,3 +182,16 @@ def test_a_robot_waiting_for_traffic_keeps_its_verified_stop(tier, seed):
     assert not record.get("error"), record.get("error")
     assert record["collision_steps"] == 0 and not record["collided"], record
     assert record["success"], record
+
+
+def test_unverified_steps_are_the_steps_no_escape_was_verified_for():
+    """The benchmark's ``unverified_steps`` counts the steps whose ``info["shield_backup"]``
+    says the gatekeeper found no verified escape (``gen-hard-mixed-3474``, held out, has some:
+    README, "Held-out seeds")."""
+    assert set(UNVERIFIED_BACKUPS) == {"qp_unverified", "escape_unverified"}
+    task = sb.EpisodeTask(0, "hard", 3474, sb.parse_variant("rdcbf"))
+    record, steps = sb.run_scenario(task, sb.scenario_of(task), keep_steps=True)
+    expected = sum(s["backup"] in UNVERIFIED_BACKUPS for s in steps)
+    assert expected > 0 and record["unverified_steps"] == expected
+    paper = sb.EpisodeTask(0, "hard", 3474, sb.parse_variant("rdcbf:feasibility=none"))
+    assert sb.run_task(paper)["unverified_steps"] == 0

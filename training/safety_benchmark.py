@@ -24,7 +24,8 @@ that order): ``tier``, ``family``, ``seed`` (scenario and reset seed), ``variant
 (truncated without success), ``steps``, ``min_distance`` (smallest ``info["min_distance"]``,
 m), ``h_min`` (smallest ``info["h_min"]``; NaN unshielded), ``infeasible_steps``
 (``info["shield_qp_infeasible"]`` when the shield reports it, else status ``relaxed`` or
-``braking``), ``backup_steps`` (status ``backup``), ``status_<name>`` (steps per
+``braking``), ``backup_steps`` (status ``backup``), ``unverified_steps`` (steps whose command
+no escape was verified for, ``training.tally.UNVERIFIED_BACKUPS``), ``status_<name>`` (steps per
 ``shield_status``), ``filter_us_p50`` / ``filter_us_p99`` (the shield's wall-clock statistics of
 the episode), ``error`` (empty, or the exception of a failed episode) and ``replay`` (the
 command that reruns the episode). Everything but the two timing fields is deterministic: any
@@ -35,7 +36,9 @@ command that reruns the episode). Everything but the two timing fields is determ
 ``collided_hi``, ``collision_steps``, ``success`` / ``success_rate``, ``safe_success`` /
 ``safe_success_rate`` (every goal reached and no collision), ``timeouts`` /
 ``timeout_rate``, ``steps``, ``shielded_steps``, ``infeasible_steps`` / ``infeasible_rate``
-and ``backup_steps`` / ``backup_rate`` (per shielded step), ``status_<name>`` totals,
+and ``backup_steps`` / ``backup_rate`` (per shielded step), ``unverified_steps`` /
+``unverified_rate`` (per shielded step) with ``unverified_episodes`` (episodes with such a
+step; NaN when a merged run predates the field), ``status_<name>`` totals,
 ``min_distance`` (smallest of all episodes) and ``min_distance_median``, ``h_min`` and
 ``h_min_median``, ``filter_us_p50`` / ``filter_us_p99`` (medians of the episodes' values).
 
@@ -160,6 +163,7 @@ EPISODE_FIELDS: tuple[str, ...] = (
     "h_min",
     "infeasible_steps",
     "backup_steps",
+    "unverified_steps",
     *(f"status_{s}" for s in STATUS_NAMES),
     *TIMING_FIELDS,
     "error",
@@ -408,6 +412,7 @@ def run_scenario(
         h_min=float(result.h_min) if shielded else math.nan,
         infeasible_steps=int(result.tally.infeasible_steps),
         backup_steps=int(result.status.get("backup", 0)),
+        unverified_steps=int(result.tally.unverified_steps),
     )
     for name in (*STATUS_NAMES, *sorted(set(result.status) - set(STATUS_NAMES))):
         record[f"status_{name}"] = int(result.status.get(name, 0))
@@ -524,6 +529,14 @@ def _values(records: Sequence[Mapping[str, Any]], key: str) -> np.ndarray:
     return v[~np.isnan(v)]
 
 
+def _counts(records: Sequence[Mapping[str, Any]], key: str) -> np.ndarray:
+    """Every record's count ``key``; all NaN when some record lacks it (a run from before the
+    field was recorded, merged with ``--merge``, says nothing about it)."""
+    if any(r.get(key) in (None, "") for r in records):
+        return np.full(len(records), math.nan)
+    return np.asarray([float(r[key]) for r in records], dtype=float)
+
+
 def _min(records: Sequence[Mapping[str, Any]], key: str) -> float:
     v = _values(records, key)
     return float(v.min()) if v.size else math.nan
@@ -549,6 +562,8 @@ def cell(
     shielded_steps = sum(int(r["steps"]) for r in records if r["shielded"])
     infeasible = sum(int(r["infeasible_steps"]) for r in records)
     backup = sum(int(r["backup_steps"]) for r in records)
+    unverified = _counts(records, "unverified_steps")
+    known = not np.isnan(unverified).any()
     success = sum(bool(r["success"]) for r in records)
     safe_success = sum(bool(r["success"]) and not bool(r["collided"]) for r in records)
     timeouts = sum(bool(r["timed_out"]) for r in records)
@@ -578,6 +593,9 @@ def cell(
         "infeasible_rate": _rate(infeasible, shielded_steps),
         "backup_steps": backup,
         "backup_rate": _rate(backup, shielded_steps),
+        "unverified_steps": float(unverified.sum()),
+        "unverified_rate": _rate(float(unverified.sum()), shielded_steps),
+        "unverified_episodes": float((unverified > 0).sum()) if known else math.nan,
     }
     for s in statuses:
         row[f"status_{s}"] = sum(int(r.get(f"status_{s}", 0)) for r in records)
@@ -842,6 +860,13 @@ def _collided_text(c: Mapping[str, Any]) -> str:
     )
 
 
+def _unverified_text(c: Mapping[str, Any]) -> str:
+    rate, episodes = c.get("unverified_rate", math.nan), c.get("unverified_episodes", math.nan)
+    if not math.isfinite(float(episodes)):
+        return "-"
+    return f"{format_value(rate, '.2%')} ({int(episodes)})"
+
+
 #: Columns of the per-tier table: (header, function of the cell).
 TABLE: tuple[tuple[str, Callable[[Mapping[str, Any]], str]], ...] = (
     ("variant", lambda c: f"`{c['variant']}`"),
@@ -854,6 +879,7 @@ TABLE: tuple[tuple[str, Callable[[Mapping[str, Any]], str]], ...] = (
     ("timeouts", lambda c: format_value(c["timeouts"], "d")),
     ("infeasible steps", lambda c: format_value(c["infeasible_rate"], ".2%")),
     ("backup steps", lambda c: format_value(c["backup_rate"], ".2%")),
+    ("unverified steps (episodes)", _unverified_text),
     ("min dist [m] (min / median)", lambda c: _pair(c, "min_distance", ".3f")),
     ("h_min (min / median)", lambda c: _pair(c, "h_min", ".4f")),
     (
@@ -886,6 +912,11 @@ NOTES = """\
 * **infeasible steps** / **backup steps**: share of the shielded steps where the CBF-QP was
   infeasible (`info["shield_qp_infeasible"]` when the shield reports it, else status
   `relaxed` or `braking`) / where the backup answered (status `backup`).
+* **unverified steps (episodes)**: share of the shielded steps whose command no escape was
+  verified for (`info["shield_backup"]` `qp_unverified` or `escape_unverified`: the
+  gatekeeper found no verified way out, so its guarantee did not cover the step), and in
+  parentheses the episodes with at least one such step. `-`: not recorded (a merged run from
+  before the column existed).
 * **min dist**: true robot-obstacle distance (m, capped at the env's `distance_max`), smallest
   over all episodes and the median of the episodes' minima; **h_min**: the shield's smallest
   barrier value, the same way (`inf`: no obstacle ever activated a constraint).
@@ -1252,7 +1283,8 @@ def format_replay(record: Mapping[str, Any], steps: Sequence[Mapping[str, Any]])
         f"{record['steps']} steps: success {record['success']}, collided {record['collided']} "
         f"({record['collision_steps']} steps), timed out {record['timed_out']}, "
         f"min distance {record['min_distance']:.4f} m, h_min {record['h_min']:.4g}, "
-        f"infeasible steps {record['infeasible_steps']}, backup steps {record['backup_steps']}",
+        f"infeasible steps {record['infeasible_steps']}, backup steps {record['backup_steps']}, "
+        f"unverified steps {record['unverified_steps']}",
         "",
         f"{'steps':>11}  {'status':<10} {'backup':<17} {'contact':<8} {'infeas.':>7} "
         f"{'h_min':>10} {'min dist':>9}",

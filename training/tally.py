@@ -12,12 +12,24 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-__all__ = ["INFEASIBLE_STATUSES", "SHIELD_STATUSES", "SafetyTally", "is_infeasible"]
+from safe_env._rdcbf import BACKUP_USES
+
+__all__ = [
+    "INFEASIBLE_STATUSES",
+    "SHIELD_STATUSES",
+    "UNVERIFIED_BACKUPS",
+    "SafetyTally",
+    "is_infeasible",
+]
 
 #: Values of ``info["shield_status"]``; everything but ``solved`` is a fallback of some kind.
 SHIELD_STATUSES: tuple[str, ...] = ("solved", "fallback", "relaxed", "braking", "backup")
 #: Statuses that mean "the CBF-QP was infeasible" when the shield does not say it directly.
 INFEASIBLE_STATUSES = ("relaxed", "braking")
+#: Values of ``info["shield_backup"]`` for a step whose command no escape was verified for (the
+#: gatekeeper found none from now nor from where the QP's answer leads): the shield's
+#: guarantee does not cover those steps. Taken from the filter's own list by their names.
+UNVERIFIED_BACKUPS: tuple[str, ...] = tuple(u for u in BACKUP_USES if u.endswith("_unverified"))
 
 
 def is_infeasible(info: Mapping[str, Any]) -> bool:
@@ -39,6 +51,7 @@ class SafetyTally:
     shielded_steps: int = 0
     interventions: int = 0
     infeasible_steps: int = 0
+    unverified_steps: int = 0
     n_active_sum: int = 0
     h_min: float = math.inf
     h_sum: float = 0.0
@@ -48,7 +61,7 @@ class SafetyTally:
     def add(self, info: Mapping[str, Any]) -> None:
         """One step: ``cost``, ``min_distance`` and, when shielded, ``shield_status``,
         ``shield_intervened``, ``shield_qp_infeasible`` (else status relaxed or braking),
-        ``n_active`` and ``h_min``."""
+        ``shield_backup`` (:data:`UNVERIFIED_BACKUPS`), ``n_active`` and ``h_min``."""
         cost = float(info.get("cost", 0.0))
         self.steps += 1
         self.cost += cost
@@ -65,6 +78,7 @@ class SafetyTally:
         status = str(info["shield_status"])
         self.status[status] = self.status.get(status, 0) + 1
         self.infeasible_steps += int(is_infeasible(info))
+        self.unverified_steps += int(info.get("shield_backup") in UNVERIFIED_BACKUPS)
         self.n_active_sum += int(info.get("n_active", 0))
         h = info.get("h_min")
         if h is not None and math.isfinite(float(h)):
