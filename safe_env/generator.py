@@ -1001,6 +1001,11 @@ def generate_scenario(
 
     Raises:
         ValueError: naming the bad argument and its value.
+        RuntimeError: when no draw meets the rules. At ``obstacle_speed`` 1 this has not been
+            seen (every obstacle is drawn to meet them); well above 1 the start rule rejects
+            more layouts (at 3, 19 of the 200 seeds 6000-6099 of the hard and extreme tiers,
+            all ``overtaking`` or ``oscillating_plate``). The message names the rules the
+            last draw broke.
     """
     _check_arguments(seed, difficulty, family)
     speed = _check_obstacle_speed(obstacle_speed)
@@ -1038,10 +1043,12 @@ def generate_scenario(
         }
         if speed != 1.0:
             data["obstacle_speed"] = speed
-        if not check_scenario(data, speed_limit=max(1.0, speed)):
+        broken = check_scenario(data, speed_limit=max(1.0, speed))
+        if not broken:
             return data
-    raise RuntimeError(  # pragma: no cover (never seen: per-obstacle draws are checked)
-        f"no scenario meeting the rules for seed {seed}, {difficulty}, {family}"
+    raise RuntimeError(
+        f"no scenario meeting the rules for seed {seed}, {difficulty}, {family}, "
+        f"obstacle_speed {speed:g} in {attempts} draws; the last one broke: {'; '.join(broken)}"
     )
 
 

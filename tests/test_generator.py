@@ -344,6 +344,17 @@ def test_sped_up_scenarios_break_only_the_speed_rule():
     assert gen.generate_scenario(3, "hard", obstacle_speed=1.0) == _dict(3, "hard", None)
 
 
+def test_a_speed_no_layout_meets_the_rules_at_says_which_rules_broke():
+    """At three times the base's speed the start rule rejects every draw of some seeds (the
+    overtaking movers, anchored where they meet the robot, start too close to it): the error
+    names the seed, the speed and the rules the last draw broke, not just that it failed."""
+    with pytest.raises(RuntimeError) as err:
+        gen.generate_scenario(6008, "hard", obstacle_speed=3.0)
+    message = str(err.value)
+    assert "seed 6008, hard, overtaking, obstacle_speed 3 in" in message
+    assert "from the start at t = 0, needs more than" in message
+
+
 def test_check_scenario_reports_violations():
     base = _dict(0, "easy", "crossing")
     fast = json.loads(json.dumps(base))
