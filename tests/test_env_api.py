@@ -188,7 +188,9 @@ def test_bad_actions_raise_value_error(action, message):
 
 
 def test_constructor_argument_errors():
-    with pytest.raises(ValueError, match="max_obstacles must be >= the scenario's 22"):
+    with pytest.raises(
+        ValueError, match=r"max_obstacles must be >= the scenario.s 22 .*=22 or more"
+    ):
         gymnasium.make(IDS[1], max_obstacles=10)
     with pytest.raises(ValueError, match="obstacle_speed must be >= 0"):
         gymnasium.make(IDS[0], obstacle_speed=-1.0)

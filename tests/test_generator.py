@@ -138,6 +138,9 @@ def test_random_env_rejects_bad_arguments():
         gymnasium.make(RANDOM_ID, difficulty="medium")
     with pytest.raises(ValueError, match=r"family must be one of .*'swarm'"):
         gymnasium.make(RANDOM_ID, family="swarm")
+    # Any reset may draw the generator's largest count, so fewer slots fail at once.
+    with pytest.raises(ValueError, match=rf"largest count, {gen.MAX_OBSTACLES} obstacles, got 2"):
+        gymnasium.make(RANDOM_ID, max_obstacles=2)
 
 
 def test_public_api():

@@ -10,9 +10,15 @@ from gymnasium import utils
 from gymnasium.envs.mujoco.mujoco_rendering import MujocoRenderer
 from numpy.typing import NDArray
 
-from safe_env.envs.mobile_manipulator_v0 import MobileManipulatorEnv
+from safe_env.envs.mobile_manipulator_v0 import MobileManipulatorEnv, check_obstacle_capacity
 from safe_env.envs.model_builder import build_model
-from safe_env.generator import DIFFICULTIES, FAMILIES, envelope_scenario, generate_scenario
+from safe_env.generator import (
+    DIFFICULTIES,
+    FAMILIES,
+    MAX_OBSTACLES,
+    envelope_scenario,
+    generate_scenario,
+)
 from safe_env.scenario import Scenario, load_scenario
 
 __all__ = ["SCENARIO_SEED_BOUND", "MobileManipulatorRandomEnv"]
@@ -62,7 +68,9 @@ class MobileManipulatorRandomEnv(MobileManipulatorEnv):
             weights, ``render_mode``, ...), except ``scenario``.
 
     Raises:
-        ValueError: for an unknown difficulty or family, or a ``scenario`` argument.
+        ValueError: for an unknown difficulty or family, a ``scenario`` argument, or a
+            ``max_obstacles`` below :data:`safe_env.generator.MAX_OBSTACLES` (a reset may draw
+            that many).
     """
 
     def __init__(
@@ -81,6 +89,11 @@ class MobileManipulatorRandomEnv(MobileManipulatorEnv):
             raise ValueError(
                 "scenario cannot be given to MobileManipulatorRandom-v0 (it generates one at "
                 f"every reset), got {kwargs['scenario']!r}"
+            )
+        if "max_obstacles" in kwargs:
+            # Any reset may draw the generator's largest count: fail now, not at some reset.
+            check_obstacle_capacity(
+                MAX_OBSTACLES, kwargs["max_obstacles"], "the generator's largest count,"
             )
         self.difficulty = difficulty
         self.family = family
@@ -107,11 +120,7 @@ class MobileManipulatorRandomEnv(MobileManipulatorEnv):
         """Makes ``scenario`` current, rebuilding the MuJoCo model and the renderer."""
         if self._obstacle_speed is not None:
             scenario = scenario.with_obstacle_speed(self._obstacle_speed)
-        if len(scenario.obstacles) > self.max_obstacles:
-            raise ValueError(
-                f"max_obstacles must be >= the scenario's {len(scenario.obstacles)} obstacles, "
-                f"got {self.max_obstacles}"
-            )
+        check_obstacle_capacity(len(scenario.obstacles), self.max_obstacles)
         built = build_model(scenario, self.width, self.height)
         ratio = scenario.control_dt / float(built.model.opt.timestep)
         if abs(ratio - self.frame_skip) > 1e-6:

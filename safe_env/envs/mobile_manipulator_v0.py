@@ -83,6 +83,19 @@ def _as_index(ids: NDArray[np.integer]) -> slice | NDArray[np.intp]:
     return index
 
 
+def check_obstacle_capacity(
+    n_obstacles: int, max_obstacles: int, whose: str = "the scenario's"
+) -> None:
+    """Raises ``ValueError`` when ``n_obstacles`` (``whose`` count) need more slots in the
+    observation than ``max_obstacles``."""
+    if n_obstacles > max_obstacles:
+        raise ValueError(
+            f"max_obstacles must be >= {whose} {n_obstacles} obstacles, got "
+            f"{max_obstacles} (the observation has one slot per obstacle: pass "
+            f"max_obstacles={n_obstacles} or more to gymnasium.make)"
+        )
+
+
 class MobileManipulatorEnv(MujocoEnv, utils.EzPickle):
     r"""
     ## Description
@@ -237,11 +250,7 @@ class MobileManipulatorEnv(MujocoEnv, utils.EzPickle):
         loaded = load_scenario(scenario)
         if obstacle_speed is not None:
             loaded = loaded.with_obstacle_speed(obstacle_speed)
-        if len(loaded.obstacles) > max_obstacles:
-            raise ValueError(
-                f"max_obstacles must be >= the scenario's {len(loaded.obstacles)} obstacles, "
-                f"got {max_obstacles}"
-            )
+        check_obstacle_capacity(len(loaded.obstacles), max_obstacles)
         for name, value in (("distance_max", distance_max), ("grasp_duration", grasp_duration)):
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"{name} must be > 0, got {value!r}")
