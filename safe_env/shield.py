@@ -290,6 +290,25 @@ class Shield:
         self.stats.record(report, time.perf_counter() - start)
         return np.asarray(u_safe), report
 
+    def explain_escapes(self, u_nom: Any) -> list[dict[str, Any]]:
+        """Every escape the gatekeeper's search from now would check if
+        :meth:`filter_velocity` were called next with ``u_nom`` (the filter's
+        ``explain_escapes``, docs/architecture.md §6), in its order, without changing the
+        filter: dicts with ``velocity`` (the base's (vx, vy), m/s; (0, 0) stands still),
+        ``committed`` (the committed escape's slot, which the search from now skips),
+        ``verified``, ``survival`` (s), ``clearance`` (m) and ``blocker``, the name of the
+        obstacle that ends the escape first (None: none does). A diagnostic: why nothing
+        verified at a step, and what closed each way out."""
+        env = self.env
+        q, _ = env.robot_state()
+        self.filter.update_obstacles(*env.measured_obstacle_arrays())
+        u = np.asarray(u_nom, dtype=np.float64)
+        escapes = self.filter.explain_escapes(q, u, env.control_dt)
+        names = [o.name for o in env.measured_obstacles()]
+        for e in escapes:
+            e["blocker"] = None if e["blocker"] is None else names[e["blocker"]]
+        return escapes
+
 
 class ShieldWrapper(gymnasium.Wrapper, EzPickle):
     """Filters every action through the RDCBF safety filter (a :class:`Shield` around the
@@ -355,6 +374,12 @@ class ShieldWrapper(gymnasium.Wrapper, EzPickle):
         u_nom = base.action_to_velocity(a)
         u_safe, report = self.core.filter_velocity(u_nom, dt)
         return u_nom, u_safe, report
+
+    def explain_escapes(self, action: Any) -> list[dict[str, Any]]:
+        """:meth:`Shield.explain_escapes` for ``action`` in the current state (no env step)."""
+        base = self.env.unwrapped
+        a = check_action(action, base.action_space.shape[0])
+        return self.core.explain_escapes(base.action_to_velocity(a))
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         u_nom, u_safe, report = self.filter_action(action)

@@ -121,6 +121,22 @@ def test_filter_errors_name_the_argument(filt, kwargs, name):
         filt.step(**args)
 
 
+@pytest.mark.parametrize(
+    ("kwargs", "name"),
+    [
+        ({"q": np.zeros(7)}, "q"),
+        ({"u_nom": np.full(8, np.inf)}, "u_nom"),
+        ({"dt": -0.02}, "dt"),
+        ({"obstacles": [1, 2]}, "obstacles"),
+    ],
+)
+def test_explain_escapes_errors_name_the_argument(filt, kwargs, name):
+    args = {"q": np.zeros(8), "u_nom": np.zeros(8), "dt": 0.02}
+    args.update(kwargs)
+    with pytest.raises(InvalidInputError, match=f"`{name}`"):
+        filt.explain_escapes(**args)
+
+
 def test_huge_inputs_never_panic(filt):
     # Finite but absurd inputs give an answer or a typed error, never a PanicException.
     for scale in (1e-300, 1e150, 1e300):

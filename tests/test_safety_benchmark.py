@@ -208,6 +208,36 @@ def test_detail_arguments_are_checked(standin):
         sb.main([*TINY, "--detail", "1:2"])
 
 
+def test_replay_explain_prints_the_escapes_of_each_step_asked(standin, capsys):
+    record = sb.main(
+        ["--replay", "hard", "0", "rdcbf", "--max-steps", "8", "--explain", "2", "5", "30"]
+    )
+    printed = capsys.readouterr().out
+    assert record["steps"] == 8
+    for k in (2, 5):
+        head = printed.index(f"step {k}: the escapes from now")
+        table = printed[head:].split("\n\n")[0].splitlines()[2:]
+        # The full candidate set (16 directions and standing still), plus the committed slot
+        # when there is one, each with its verdict; a verified escape names no blocker.
+        assert len(table) in (17, 18)
+        for row in table:
+            fields = row.split()  # #, (vx, vy), slot, verified, survival, clearance, blocker
+            assert fields[1].startswith("(") and fields[4] in {"yes", "no"}, row
+            if fields[4] == "yes":
+                assert fields[-1] == "-"
+    assert "step 30: past the episode's end (8 steps)" in printed
+
+
+def test_explain_arguments_are_checked(standin):
+    for argv in (
+        ["--replay", "easy", "0", "none", "--explain", "3"],  # no shield to explain
+        ["--replay", "easy", "0", "rdcbf", "--explain", "0"],
+        [*TINY, "--explain", "3"],  # not a replay
+    ):
+        with pytest.raises(SystemExit):
+            sb.main(argv)
+
+
 def test_replay_with_a_video_at_tiny_size(standin, tmp_path, capsys):
     record = sb.main(
         ["--replay", "easy", "0", "rdcbf", "--max-steps", "6", "--video", str(tmp_path / "v.mp4")]

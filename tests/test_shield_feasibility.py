@@ -195,3 +195,29 @@ def test_unverified_steps_are_the_steps_no_escape_was_verified_for():
     assert expected > 0 and record["unverified_steps"] == expected
     paper = sb.EpisodeTask(0, "hard", 3474, sb.parse_variant("rdcbf:feasibility=none"))
     assert sb.run_task(paper)["unverified_steps"] == 0
+
+
+def test_explain_escapes_names_what_closed_every_way_out_and_changes_nothing():
+    """At the step of ``gen-hard-pincer-2748`` (held out) where no escape verified from now,
+    the shield's explanation says so and names a mover for each; asking changes no command
+    (an episode replayed while asking at every step gives the same steps)."""
+    task = sb.EpisodeTask(0, "hard", 2748, sb.parse_variant("rdcbf"))
+    scenario = sb.scenario_of(task)
+    _, plain = sb.run_scenario(task, scenario, keep_steps=True)
+    asked_at = range(1, 200)
+    _, asked = sb.run_scenario(task, scenario, keep_steps=True, explain=asked_at)
+    assert [{k: v for k, v in s.items() if k != "escapes"} for s in asked] == plain
+    movers = {o["name"] for o in scenario["obstacles"] if "motion" in o}
+    seen_unverified = 0
+    for k in asked_at:
+        escapes = asked[k - 1]["escapes"]
+        assert escapes and all(e.keys() >= {"velocity", "verified", "blocker"} for e in escapes)
+        skip = int(escapes[0]["committed"])
+        from_now = [e["verified"] for e in escapes[skip:]]
+        if asked[k - 1]["backup"] in UNVERIFIED_BACKUPS:
+            seen_unverified += 1
+            assert not any(from_now), k
+            assert all(e["blocker"] in movers for e in escapes), k
+        # A verified escape has no blocker (an unverified one without one left the workspace).
+        assert all(e["blocker"] is None for e in escapes if e["verified"]), k
+    assert seen_unverified > 0

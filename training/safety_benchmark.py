@@ -78,7 +78,7 @@ import shlex
 import sys
 import time
 import traceback
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Collection, Iterator, Mapping, Sequence
 from dataclasses import dataclass, replace
 from datetime import datetime
 from pathlib import Path
@@ -330,17 +330,22 @@ class StepRecorder(gymnasium.Wrapper):
     ``infeasible``, ``h_min``, ``min_distance``, ``pair``: the closest robot-obstacle pair
     MuJoCo found, ``base``: the base's x, y after the step, ``u_nom`` / ``u_safe``: the base
     part of the commands); the episode's totals come from
-    :func:`training.rollout.run_episode`."""
+    :func:`training.rollout.run_episode`. At the step numbers (from 1) in ``explain`` it also
+    keeps ``escapes``: the shield's ``explain_escapes`` of the action, before the step."""
 
-    def __init__(self, env: gymnasium.Env) -> None:
+    def __init__(self, env: gymnasium.Env, explain: Collection[int] = ()) -> None:
         super().__init__(env)
         self.steps: list[dict[str, Any]] = []
+        self.explain = frozenset(explain)
 
     def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
         self.steps = []
         return self.env.reset(**kwargs)
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        escapes = None
+        if len(self.steps) + 1 in self.explain:
+            escapes = self.env.get_wrapper_attr("explain_escapes")(action)
         obs, reward, terminated, truncated, info = self.env.step(action)
         pair = info.get("closest_pair")
         q, _ = self.env.unwrapped.robot_state()
@@ -358,6 +363,8 @@ class StepRecorder(gymnasium.Wrapper):
                 "u_safe": _base_part(info.get("u_safe")),
             }
         )
+        if escapes is not None:
+            self.steps[-1]["escapes"] = escapes
         return obs, reward, terminated, truncated, info
 
 
@@ -380,10 +387,14 @@ def _base_record(task: EpisodeTask) -> dict[str, Any]:
 
 
 def run_scenario(
-    task: EpisodeTask, scenario: Mapping[str, Any], keep_steps: bool = False
+    task: EpisodeTask,
+    scenario: Mapping[str, Any],
+    keep_steps: bool = False,
+    explain: Collection[int] = (),
 ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     """Run ``task`` on its generated ``scenario``; returns its record and (``keep_steps``) the
-    per-step log."""
+    per-step log, with the shield's escapes at the step numbers in ``explain``
+    (:class:`StepRecorder`)."""
     steps_cap = int(scenario["max_episode_steps"])
     if task.max_steps is not None:
         steps_cap = min(steps_cap, int(task.max_steps))
@@ -391,7 +402,7 @@ def run_scenario(
     variant = task.variant
     env = make_env(ENV_ID, variant.shield, variant.shield_params or None, env_kwargs)
     if keep_steps:
-        env = StepRecorder(env)
+        env = StepRecorder(env, explain)
     try:
         result = run_episode(env, planner_controller(task.planner), task.seed)
         stats = shield_summary(env) or {}
@@ -1331,20 +1342,50 @@ def format_detail(steps: Sequence[Mapping[str, Any]], first: int, last: int) -> 
     return "\n".join(lines)
 
 
+def format_escapes(step: int, escapes: Sequence[Mapping[str, Any]]) -> str:
+    """The table of one step's escapes (``explain_escapes``): each candidate in the
+    gatekeeper's order, its verdict from now and the obstacle that ends it first."""
+    lines = [
+        f"step {step}: the escapes from now, in the order they are tried (the committed slot "
+        "is skipped by the search from now)",
+        f"{'#':>3}  {'velocity':<16} {'slot':<10} {'verified':<9} {'survival':>9} "
+        f"{'clearance':>10}  blocker",
+    ]
+    for k, e in enumerate(escapes):
+        vx, vy = e["velocity"]
+        clearance = e["clearance"]
+        lines.append(
+            f"{k:>3}  {f'({vx:+.2f}, {vy:+.2f})':<16} "
+            f"{'committed' if e['committed'] else '-':<10} {'yes' if e['verified'] else 'no':<9} "
+            f"{e['survival']:>9.3f} {'-' if math.isinf(clearance) else f'{clearance:.4f}':>10}  "
+            f"{e['blocker'] or '-'}"
+        )
+    return "\n".join(lines)
+
+
 def replay(
     task: EpisodeTask,
     video: str | Path | None = None,
     generate: Callable[..., dict[str, Any]] | None = None,
     detail: tuple[int, int] | None = None,
+    explain: Sequence[int] = (),
 ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     """Rerun one episode: print its per-step summary (and, with ``detail = (first, last)``,
-    every step of that window), optionally save its video; returns the record and the
-    per-step log."""
-    record, steps = run_scenario(task, scenario_of(task, generate), keep_steps=True)
+    every step of that window; with ``explain``, the shield's escapes at those steps),
+    optionally save its video; returns the record and the per-step log."""
+    record, steps = run_scenario(
+        task, scenario_of(task, generate), keep_steps=True, explain=explain
+    )
     print(format_replay(record, steps))
     if detail is not None:
         print()
         print(format_detail(steps, *detail))
+    for k in sorted(set(explain)):
+        print()
+        if k > len(steps):
+            print(f"step {k}: past the episode's end ({len(steps)} steps)")
+        else:
+            print(format_escapes(k, steps[k - 1]["escapes"]))
     if video is not None:
         try:
             path = save_video(task, video, generate)
@@ -1415,6 +1456,15 @@ def build_parser() -> argparse.ArgumentParser:
         help="with --replay: print every step from FIRST to LAST (numbers from 1)",
     )
     p.add_argument(
+        "--explain",
+        nargs="+",
+        type=int,
+        default=None,
+        metavar="STEP",
+        help="with --replay and a shielded variant: at each STEP (numbers from 1), every "
+        "escape the gatekeeper checks from now, its verdict and the obstacle that ends it",
+    )
+    p.add_argument(
         "--merge",
         nargs="+",
         type=Path,
@@ -1476,8 +1526,15 @@ def main(argv: Sequence[str] | None = None) -> Path | dict[str, Any]:
                 args.obstacle_speed,
             )
             detail = parse_detail(args.detail) if args.detail is not None else None
+            explain = args.explain or []
+            if explain and task.variant.shield is None:
+                raise ValueError(f"--explain needs a shielded variant, got {label!r}")
+            if any(k < 1 for k in explain):
+                raise ValueError(f"--explain takes step numbers from 1, got {explain}")
         elif args.detail is not None:
             raise ValueError(f"--detail needs --replay, got --detail {args.detail}")
+        elif args.explain is not None:
+            raise ValueError(f"--explain needs --replay, got --explain {args.explain}")
         if args.replay is None:
             if args.scenarios < 1:
                 raise ValueError(f"--scenarios must be >= 1, got {args.scenarios}")
@@ -1497,7 +1554,7 @@ def main(argv: Sequence[str] | None = None) -> Path | dict[str, Any]:
     except ValueError as err:
         parser.error(str(err))
     if args.replay is not None:
-        record, _ = replay(task, args.video, generate, detail)
+        record, _ = replay(task, args.video, generate, detail, explain)
         return record
     tasks = build_tasks(
         list(dict.fromkeys(args.tiers)),

@@ -393,6 +393,43 @@ impl PyFilter {
         ))
     }
 
+    /// Every escape the gatekeeper's search from now would check if `step` were called next
+    /// with these arguments, in its order, without changing the filter: a list of dicts with
+    /// `velocity` (the base's (vx, vy), m/s), `committed` (the committed escape's slot),
+    /// `verified`, `survival` (s), `clearance` (m) and `blocker` (the index of the obstacle
+    /// that ends it first, or None). For diagnostics.
+    #[pyo3(signature = (q, u_nom, dt, obstacles = None))]
+    fn explain_escapes<'py>(
+        &mut self,
+        py: Python<'py>,
+        q: PyArrayLike1<'py, f64, AllowTypeChange>,
+        u_nom: PyArrayLike1<'py, f64, AllowTypeChange>,
+        dt: f64,
+        obstacles: Option<&Bound<'py, PyAny>>,
+    ) -> PyResult<Bound<'py, PyList>> {
+        let (q, u_nom) = (q_vector("q", &q)?, q_vector("u_nom", &u_nom)?);
+        check_dt(dt)?;
+        if let Some(list) = obstacles {
+            obstacles_from_list(list, &mut self.obstacles)?;
+        }
+        let (filter, obstacles) = (&self.filter, &self.obstacles);
+        let escapes = run(py, "Filter.explain_escapes", move || {
+            filter.explain_escapes(&q, &u_nom, obstacles, dt)
+        })?;
+        let out = PyList::empty(py);
+        for e in escapes {
+            let d = PyDict::new(py);
+            d.set_item("velocity", (e.velocity.x, e.velocity.y))?;
+            d.set_item("committed", e.committed)?;
+            d.set_item("verified", e.verdict.verified)?;
+            d.set_item("survival", e.verdict.survival)?;
+            d.set_item("clearance", e.verdict.clearance)?;
+            d.set_item("blocker", e.blocker)?;
+            out.append(d)?;
+        }
+        Ok(out)
+    }
+
     /// Forgets the observer estimate and the warm start (call at episode start).
     fn reset(&mut self) {
         self.filter.reset();

@@ -2,7 +2,7 @@
 //! turns a nominal command into the closest command that keeps every barrier.
 
 use crate::backup::{
-    escape_direction, escape_velocity, CapsuleSnapshot, CheckSetup, BACKUP_FEEDBACK_GAIN,
+    escape_direction, escape_velocity, CapsuleSnapshot, CheckSetup, Verdict, BACKUP_FEEDBACK_GAIN,
     ESCAPE_DIRECTIONS,
 };
 use crate::barrier::{JointColumns, PhiTerms};
@@ -118,6 +118,20 @@ impl BackupUse {
     pub fn escaped(self) -> bool {
         matches!(self, BackupUse::Escape | BackupUse::EscapeUnverified)
     }
+}
+
+/// One escape as the gatekeeper's search from now checks it ([`Filter::explain_escapes`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EscapeVerdict {
+    /// The base velocity the escape drives at (m/s; zero: standing still).
+    pub velocity: Vector3,
+    /// Whether this is the committed escape's slot (the first one, re-scaled to the bounds).
+    pub committed: bool,
+    /// The check's verdict over the whole horizon (every obstacle, the workspace).
+    pub verdict: Verdict,
+    /// The obstacle (its index in the list) whose pair fails first, or `None` when none does
+    /// (verified, or only the workspace ends the escape).
+    pub blocker: Option<usize>,
 }
 
 /// What one filter step did.
@@ -422,16 +436,7 @@ impl Filter {
         dt: Real,
     ) -> Result<(VectorN, BackupUse, Real)> {
         let p = self.params;
-        // What the backup command cancels of the disturbance, and what it cannot.
-        let compensate = p.variant.disturbance_term();
-        let (d_hat, e_d) = if compensate {
-            let t = (self.backup.elapsed - dt).max(0.0);
-            let e = estimation_error_bound(p.omega0, p.alpha, p.mu, p.omega1, t)?
-                + sampling_error_bound(p.alpha, p.omega1, dt, t)?;
-            (*self.observer.estimate(), e)
-        } else {
-            (VectorN::zeros(), p.omega0)
-        };
+        let (d_hat, e_d) = backup_disturbance(&p, &self.observer, self.backup.elapsed, dt)?;
         let b = &mut self.backup;
         // The posture now (the constraints were built at q + robot_horizon qdot).
         if p.variant.dynamic() && p.robot_horizon != 0.0 {
@@ -446,12 +451,7 @@ impl Filter {
         let q_next = q + (u_qp + d_hat) * dt;
         self.model.forward(&q_next, &mut b.fk_next)?;
         fill_snapshots(&self.model, &b.fk_next, &b.levers, e_d, &mut b.next);
-        b.eps_v.clear();
-        b.eps_v.extend(
-            obstacles
-                .iter()
-                .map(|o| p.eps_v_abs + p.eps_v_rel * o.velocity.norm()),
-        );
+        fill_eps_v(&p, obstacles, &mut b.eps_v);
 
         let (lo, hi) = (&self.limits.velocity_lo, &self.limits.velocity_hi);
         let (lo2, hi2, dh2) = ([lo[0], lo[1]], [hi[0], hi[1]], [d_hat[0], d_hat[1]]);
@@ -465,33 +465,24 @@ impl Filter {
 
         let base = |q: &VectorN| Point3::new(q[0], q[1], 0.0);
         let workspace = self.limits.workspace;
+        let now = search_from_now(
+            &p,
+            &b.now,
+            obstacles,
+            &b.eps_v,
+            workspace.map(|w| (base(q), w)),
+        );
         let after = CheckSetup {
             capsules: &b.next,
-            obstacles,
-            eps_v: &b.eps_v,
             t0: dt,
             horizon: dt + p.backup_horizon,
-            margin: p.margin,
-            tolerance: p.backup_margin,
             // Tightened: the QP's answer must leave `backup_buffer` more from moving obstacles
             // than the escapes from now need, so the committed escape stays verified through
             // the small changes of the next steps (their measurements, the escape's speed).
             moving_buffer: p.backup_buffer,
             static_buffer: p.backup_buffer * STATIC_BUFFER_SHARE,
-            // Structures: the escape may use the barrier's margin band (see `static_margin`).
-            static_margin: 0.0,
-            tube_gain: BACKUP_FEEDBACK_GAIN,
-            turn: p.backup_turn,
             workspace: workspace.map(|w| (base(&q_next), w)),
-        };
-        let now = CheckSetup {
-            capsules: &b.now,
-            t0: 0.0,
-            horizon: p.backup_horizon,
-            moving_buffer: 0.0,
-            static_buffer: 0.0,
-            workspace: workspace.map(|w| (base(q), w)),
-            ..after
+            ..now
         };
         // Drive the base at v and hold the arm, cancelling the estimated disturbance.
         let command = |v: &Vector3| {
@@ -608,6 +599,87 @@ impl Filter {
         }
         b.committed = Some(v);
         Ok((u, BackupUse::EscapeUnverified, survival))
+    }
+
+    /// Every escape the gatekeeper's search from now would check if the next
+    /// [`step`](Self::step) were called with these arguments, in its order (the committed
+    /// escape's slot first), each with its full verdict and the obstacle that ends it first.
+    /// The filter is not changed: the observer's update of that step is made on a copy. The
+    /// gatekeeper runs only with [`Feasibility::Backup`] and obstacles; this answers for any
+    /// parameters. For diagnostics (it allocates): why no escape verified at a step, and which
+    /// obstacle closed each way out.
+    ///
+    /// # Returns
+    /// `Err(InvalidArgument)` for non-finite inputs or `dt <= 0`, as [`step`](Self::step).
+    pub fn explain_escapes(
+        &self,
+        q: &VectorN,
+        u_nom: &VectorN,
+        obstacles: &[Obstacle],
+        dt: Real,
+    ) -> Result<Vec<EscapeVerdict>> {
+        ensure_all_finite("q", q.iter())?;
+        ensure_all_finite("u_nom", u_nom.iter())?;
+        ensure_finite("dt", dt)?;
+        if dt <= 0.0 {
+            return Err(RdcbfError::InvalidArgument {
+                name: "dt",
+                reason: format!("must be > 0, got {dt}"),
+            });
+        }
+        let p = self.params;
+        let mut observer = self.observer.clone();
+        if let Some((q_prev, u_prev)) = self.previous {
+            observer.update(&q_prev, &u_prev, q, dt)?;
+        }
+        let (d_hat, e_d) = backup_disturbance(&p, &observer, self.backup.elapsed, dt)?;
+        let mut fk = FkState::new(&self.model);
+        self.model.forward(q, &mut fk)?;
+        let mut levers = vec![0.0; self.model.n_capsules()];
+        fill_levers(&self.model, &fk, &mut levers)?;
+        let mut now = Vec::new();
+        fill_snapshots(&self.model, &fk, &levers, e_d, &mut now);
+        let mut eps_v = Vec::new();
+        fill_eps_v(&p, obstacles, &mut eps_v);
+        let (lo, hi) = (&self.limits.velocity_lo, &self.limits.velocity_hi);
+        let (lo2, hi2, dh2) = ([lo[0], lo[1]], [hi[0], hi[1]], [d_hat[0], d_hat[1]]);
+        let mut buffer = [Vector3::zeros(); ESCAPE_DIRECTIONS + 2];
+        let reference = Vector3::new(u_nom[0], u_nom[1], 0.0);
+        let n = order_candidates(self.backup.committed, &reference, &mut buffer, |dir| {
+            escape_velocity(dir, lo2, hi2, dh2)
+        });
+        let workspace = self
+            .limits
+            .workspace
+            .map(|w| (Point3::new(q[0], q[1], 0.0), w));
+        let setup = search_from_now(&p, &now, obstacles, &eps_v, workspace);
+        let out = buffer[..n]
+            .iter()
+            .enumerate()
+            .map(|(k, v)| {
+                let verdict = setup.check(v, Real::NEG_INFINITY);
+                let mut blocker: Option<(usize, Real)> = None;
+                for j in 0..obstacles.len() {
+                    let alone = CheckSetup {
+                        obstacles: &obstacles[j..=j],
+                        eps_v: &eps_v[j..=j],
+                        workspace: None,
+                        ..setup
+                    };
+                    let one = alone.check(v, Real::NEG_INFINITY);
+                    if !one.verified && blocker.is_none_or(|(_, t)| one.survival < t) {
+                        blocker = Some((j, one.survival));
+                    }
+                }
+                EscapeVerdict {
+                    velocity: *v,
+                    committed: k == 0 && self.backup.committed.is_some(),
+                    verdict,
+                    blocker: blocker.map(|(j, _)| j),
+                }
+            })
+            .collect();
+        Ok(out)
     }
 
     /// Fills [`constraints`](Self::constraints) for the state `(q, qdot)` and `obstacles`
@@ -803,6 +875,64 @@ impl Filter {
 
 /// The QP's settings for `params`: the paper's shared slack for [`Feasibility::None`], the
 /// lexicographic least violation by priority class otherwise.
+/// What the backup command cancels of the disturbance (`d_hat`, the observer's estimate, for
+/// the variants with the disturbance term) and the bound `e_d` on what it cannot (the
+/// observer's error bound at `elapsed - dt`, else `omega0`).
+fn backup_disturbance(
+    p: &FilterParams,
+    observer: &DisturbanceObserver,
+    elapsed: Real,
+    dt: Real,
+) -> Result<(VectorN, Real)> {
+    if p.variant.disturbance_term() {
+        let t = (elapsed - dt).max(0.0);
+        let e = estimation_error_bound(p.omega0, p.alpha, p.mu, p.omega1, t)?
+            + sampling_error_bound(p.alpha, p.omega1, dt, t)?;
+        Ok((*observer.estimate(), e))
+    } else {
+        Ok((VectorN::zeros(), p.omega0))
+    }
+}
+
+/// Per obstacle, the velocity error bound `eps_v = eps_v_abs + eps_v_rel |v_hat|`.
+fn fill_eps_v(p: &FilterParams, obstacles: &[Obstacle], out: &mut Vec<Real>) {
+    out.clear();
+    out.extend(
+        obstacles
+            .iter()
+            .map(|o| p.eps_v_abs + p.eps_v_rel * o.velocity.norm()),
+    );
+}
+
+/// The check of the escapes from now (the gatekeeper's herding search and step 4): from the
+/// capsules `now` at `t0 = 0` over `backup_horizon`, keeping `backup_margin` beyond the filter's
+/// margin from moving obstacles (none beyond it from structures, whose margin band an escape
+/// may use: [`CheckSetup::static_margin`]).
+fn search_from_now<'a>(
+    p: &FilterParams,
+    now: &'a [CapsuleSnapshot],
+    obstacles: &'a [Obstacle],
+    eps_v: &'a [Real],
+    workspace: Option<(Point3, [Real; 4])>,
+) -> CheckSetup<'a> {
+    CheckSetup {
+        capsules: now,
+        obstacles,
+        eps_v,
+        t0: 0.0,
+        horizon: p.backup_horizon,
+        margin: p.margin,
+        tolerance: p.backup_margin,
+        moving_buffer: 0.0,
+        static_buffer: 0.0,
+        // Structures: the escape may use the barrier's margin band (see `static_margin`).
+        static_margin: 0.0,
+        tube_gain: BACKUP_FEEDBACK_GAIN,
+        turn: p.backup_turn,
+        workspace,
+    }
+}
+
 fn qp_settings(params: &FilterParams) -> QpSettings {
     QpSettings {
         relaxation: if params.feasibility.extended() {

@@ -12,7 +12,7 @@
 
 use std::f64::consts::FRAC_1_SQRT_2;
 
-use rdcbf::filter::{Filter, Limits};
+use rdcbf::filter::{BackupUse, Filter, Limits};
 use rdcbf::kinematics::{ur5e_on_holonomic_base, FkState, RobotModel};
 use rdcbf::math::{Point3, Real, Vector3, VectorN};
 use rdcbf::obstacle::Obstacle;
@@ -533,4 +533,98 @@ fn without_a_filter_scenario_a_collides() {
     }
     println!("scenario A without a filter: {hits}/20 runs collide");
     assert!(hits >= 15, "only {hits}/20 unfiltered runs collide");
+}
+
+/// A trap no escape gets out of: ten capsules on a ring of radius 1.6 m around the robot, all
+/// closing in on it at 0.4-0.6 m/s (so that unverified steps happen).
+fn ring(rng: &mut Rng) -> Layout {
+    let movers = (0..10)
+        .map(|k| {
+            let angle = std::f64::consts::TAU * (k as Real + rng.range(-0.2, 0.2)) / 10.0;
+            let (c, s) = (angle.cos(), angle.sin());
+            Mover {
+                kind: Kind::Capsule(0.6, 0.12),
+                position: Point3::new(1.6 * c, 1.6 * s, 0.6),
+                velocity: Vector3::new(-c, -s, 0.0) * rng.range(0.4, 0.6),
+            }
+        })
+        .collect();
+    Layout {
+        movers,
+        goal: [0.0, 3.0],
+        arena: [-5.0, 5.0, -5.0, 5.0],
+    }
+}
+
+/// `Filter::explain_escapes`, called before every step of closed loops in the clutter, agrees
+/// with what the gatekeeper then did: when its search from now found nothing (an unverified
+/// step) no escape but the committed slot verifies in the explanation, and when the
+/// explanation has one the step is not unverified. Explaining changes nothing: a twin filter
+/// that is never asked gives the same commands to the bit.
+#[test]
+fn explain_escapes_agrees_with_the_gatekeeper_and_changes_nothing() {
+    let model = ur5e_on_holonomic_base();
+    let params = FilterParams::default();
+    let limits = Limits::velocity(VectorN::repeat(-1.0), VectorN::repeat(1.0));
+    let (mut unverified, mut explained_verified) = (0, 0);
+    for seed in 0..12u64 {
+        let mut rng = Rng(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1);
+        let Layout {
+            mut movers,
+            goal,
+            arena,
+        } = match seed % 3 {
+            0 => clutter(&mut rng),
+            1 => generated(&mut rng),
+            _ => ring(&mut rng),
+        };
+        let mut asked = Filter::new(model.clone(), limits, params).unwrap();
+        let mut twin = Filter::new(model.clone(), limits, params).unwrap();
+        let mut q = VectorN::zeros();
+        q.fixed_rows_mut::<6>(2).copy_from_slice(&HOME);
+        let mut qdot = VectorN::zeros();
+        for _ in 0..400 {
+            let obstacles: Vec<Obstacle> = movers
+                .iter()
+                .map(|m| m.obstacle(m.velocity * VELOCITY_SCALE))
+                .collect();
+            let u_nom = nominal(&q, goal);
+            let escapes = asked.explain_escapes(&q, &u_nom, &obstacles, DT).unwrap();
+            assert!(!escapes.is_empty());
+            for e in &escapes {
+                let alone_fails = e.blocker.is_some();
+                assert!(!(e.verdict.verified && alone_fails), "{e:?}");
+            }
+            let (u, report) = asked.step(&q, &qdot, &u_nom, &obstacles, DT).unwrap();
+            let (u_twin, report_twin) = twin.step(&q, &qdot, &u_nom, &obstacles, DT).unwrap();
+            assert_eq!(u, u_twin);
+            assert_eq!(report.backup, report_twin.backup);
+            let skip = usize::from(escapes[0].committed);
+            let any_from_now = escapes[skip..].iter().any(|e| e.verdict.verified);
+            if matches!(
+                report.backup,
+                BackupUse::EscapeUnverified | BackupUse::QpUnverified
+            ) {
+                unverified += 1;
+                assert!(!any_from_now, "the search from now found none: {escapes:?}");
+            }
+            explained_verified += usize::from(any_from_now);
+            q += u * DT;
+            qdot = u;
+            for m in movers.iter_mut() {
+                m.position += m.velocity * DT;
+                if m.position.x < arena[0] || m.position.x > arena[1] {
+                    m.velocity.x = -m.velocity.x;
+                }
+                if m.position.y < arena[2] || m.position.y > arena[3] {
+                    m.velocity.y = -m.velocity.y;
+                }
+            }
+        }
+    }
+    // Both branches were exercised.
+    assert!(
+        unverified > 0 && explained_verified > 0,
+        "{unverified} {explained_verified}"
+    );
 }
