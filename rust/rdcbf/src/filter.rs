@@ -376,13 +376,7 @@ impl Filter {
         ensure_all_finite("q", q.iter())?;
         ensure_all_finite("qdot", qdot.iter())?;
         ensure_all_finite("u_nom", u_nom.iter())?;
-        ensure_finite("dt", dt)?;
-        if dt <= 0.0 {
-            return Err(RdcbfError::InvalidArgument {
-                name: "dt",
-                reason: format!("must be > 0, got {dt}"),
-            });
-        }
+        check_dt(dt)?;
         if let Some((q_prev, u_prev)) = self.previous {
             self.observer.update(&q_prev, &u_prev, q, dt)?;
         }
@@ -454,14 +448,11 @@ impl Filter {
         fill_eps_v(&p, obstacles, &mut b.eps_v);
 
         let (lo, hi) = (&self.limits.velocity_lo, &self.limits.velocity_hi);
-        let (lo2, hi2, dh2) = ([lo[0], lo[1]], [hi[0], hi[1]], [d_hat[0], d_hat[1]]);
         let mut buffer = [Vector3::zeros(); ESCAPE_DIRECTIONS + 2];
+        let n = escape_candidates(b.committed, &self.limits, &d_hat, u_nom, &mut buffer);
+        let candidates = &buffer[..n];
         // Escapes closest to where the nominal command drives the base are tried first.
         let reference = Vector3::new(u_nom[0], u_nom[1], 0.0);
-        let n = order_candidates(b.committed, &reference, &mut buffer, |dir| {
-            escape_velocity(dir, lo2, hi2, dh2)
-        });
-        let candidates = &buffer[..n];
 
         let base = |q: &VectorN| Point3::new(q[0], q[1], 0.0);
         let workspace = self.limits.workspace;
@@ -620,13 +611,7 @@ impl Filter {
     ) -> Result<Vec<EscapeVerdict>> {
         ensure_all_finite("q", q.iter())?;
         ensure_all_finite("u_nom", u_nom.iter())?;
-        ensure_finite("dt", dt)?;
-        if dt <= 0.0 {
-            return Err(RdcbfError::InvalidArgument {
-                name: "dt",
-                reason: format!("must be > 0, got {dt}"),
-            });
-        }
+        check_dt(dt)?;
         let p = self.params;
         let mut observer = self.observer.clone();
         if let Some((q_prev, u_prev)) = self.previous {
@@ -641,13 +626,14 @@ impl Filter {
         fill_snapshots(&self.model, &fk, &levers, e_d, &mut now);
         let mut eps_v = Vec::new();
         fill_eps_v(&p, obstacles, &mut eps_v);
-        let (lo, hi) = (&self.limits.velocity_lo, &self.limits.velocity_hi);
-        let (lo2, hi2, dh2) = ([lo[0], lo[1]], [hi[0], hi[1]], [d_hat[0], d_hat[1]]);
         let mut buffer = [Vector3::zeros(); ESCAPE_DIRECTIONS + 2];
-        let reference = Vector3::new(u_nom[0], u_nom[1], 0.0);
-        let n = order_candidates(self.backup.committed, &reference, &mut buffer, |dir| {
-            escape_velocity(dir, lo2, hi2, dh2)
-        });
+        let n = escape_candidates(
+            self.backup.committed,
+            &self.limits,
+            &d_hat,
+            u_nom,
+            &mut buffer,
+        );
         let workspace = self
             .limits
             .workspace
@@ -875,6 +861,37 @@ impl Filter {
 
 /// The QP's settings for `params`: the paper's shared slack for [`Feasibility::None`], the
 /// lexicographic least violation by priority class otherwise.
+/// `Ok` when the step's period `dt` is finite and > 0, else an error naming `dt`.
+fn check_dt(dt: Real) -> Result<()> {
+    ensure_finite("dt", dt)?;
+    if dt <= 0.0 {
+        return Err(RdcbfError::InvalidArgument {
+            name: "dt",
+            reason: format!("must be > 0, got {dt}"),
+        });
+    }
+    Ok(())
+}
+
+/// Fills `out` with the gatekeeper's candidates for one step and returns how many: the
+/// [`order_candidates`] order around `u_nom`'s base velocity, each direction at the fastest
+/// speed the base's bounds allow once `d_hat` is cancelled ([`escape_velocity`]). The step and
+/// [`Filter::explain_escapes`] share it, so that the explanation lists what the step tries.
+fn escape_candidates(
+    committed: Option<Vector3>,
+    limits: &Limits,
+    d_hat: &VectorN,
+    u_nom: &VectorN,
+    out: &mut [Vector3; ESCAPE_DIRECTIONS + 2],
+) -> usize {
+    let (lo, hi) = (&limits.velocity_lo, &limits.velocity_hi);
+    let (lo2, hi2, dh2) = ([lo[0], lo[1]], [hi[0], hi[1]], [d_hat[0], d_hat[1]]);
+    let reference = Vector3::new(u_nom[0], u_nom[1], 0.0);
+    order_candidates(committed, &reference, out, |dir| {
+        escape_velocity(dir, lo2, hi2, dh2)
+    })
+}
+
 /// What the backup command cancels of the disturbance (`d_hat`, the observer's estimate, for
 /// the variants with the disturbance term) and the bound `e_d` on what it cannot (the
 /// observer's error bound at `elapsed - dt`, else `omega0`).

@@ -105,6 +105,19 @@ impl Mover {
     }
 }
 
+/// One control period of the movers: straight on, bouncing off the arena's walls.
+fn advance(movers: &mut [Mover], arena: [Real; 4]) {
+    for m in movers.iter_mut() {
+        m.position += m.velocity * DT;
+        if m.position.x < arena[0] || m.position.x > arena[1] {
+            m.velocity.x = -m.velocity.x;
+        }
+        if m.position.y < arena[2] || m.position.y > arena[3] {
+            m.velocity.y = -m.velocity.y;
+        }
+    }
+}
+
 struct Layout {
     movers: Vec<Mover>,
     goal: [Real; 2],
@@ -382,15 +395,7 @@ fn run_with(
         } else {
             VectorN::zeros()
         };
-        for m in movers.iter_mut() {
-            m.position += m.velocity * DT;
-            if m.position.x < arena[0] || m.position.x > arena[1] {
-                m.velocity.x = -m.velocity.x;
-            }
-            if m.position.y < arena[2] || m.position.y > arena[3] {
-                m.velocity.y = -m.velocity.y;
-            }
-        }
+        advance(&mut movers, arena);
         out.h_min = out
             .h_min
             .min(true_h_min(&model, &mut fk, &q, &movers, params.margin));
@@ -611,15 +616,7 @@ fn explain_escapes_agrees_with_the_gatekeeper_and_changes_nothing() {
             explained_verified += usize::from(any_from_now);
             q += u * DT;
             qdot = u;
-            for m in movers.iter_mut() {
-                m.position += m.velocity * DT;
-                if m.position.x < arena[0] || m.position.x > arena[1] {
-                    m.velocity.x = -m.velocity.x;
-                }
-                if m.position.y < arena[2] || m.position.y > arena[3] {
-                    m.velocity.y = -m.velocity.y;
-                }
-            }
+            advance(&mut movers, arena);
         }
     }
     // Both branches were exercised.
