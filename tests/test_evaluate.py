@@ -35,7 +35,16 @@ ALWAYS = (
     "policy_us",
 )
 #: Metrics of shielded rows only.
-SHIELDED = ("h_min", "intervention_rate", "fallbacks", "relaxed", "braking", "n_active_mean")
+SHIELDED = (
+    "h_min",
+    "intervention_rate",
+    "fallbacks",
+    "relaxed",
+    "braking",
+    "n_active_mean",
+    "unverified_steps",
+    "unverified_episodes",
+)
 
 
 @pytest.fixture(scope="module")
@@ -129,6 +138,9 @@ def test_metrics_agree_with_the_episodes(evaluated):
         assert sum(e["cost"] for e in eps) == row["collisions"]
         assert row["min_distance"] == pytest.approx(min(e["min_distance"] for e in eps))
         assert row["return_mean"] == pytest.approx(np.mean([e["return"] for e in eps]))
+        if row["shield"] != "none":
+            assert row["unverified_steps"] == sum(e["unverified_steps"] for e in eps)
+            assert row["unverified_episodes"] == sum(e["unverified_steps"] > 0 for e in eps)
 
 
 def test_planner_evaluation_is_deterministic_and_counts_collisions():
@@ -145,6 +157,26 @@ def test_planner_evaluation_is_deterministic_and_counts_collisions():
     assert len(trace["t"]) == first.episodes[0].length + 1
     assert np.asarray(trace["obstacles"]).shape == (len(trace["t"]), 4, 3)
     assert trace["goals"] == [[0.0, 2.0]]
+
+
+def test_the_report_lists_each_collided_episode_with_its_replay_command(tmp_path):
+    from training import report
+
+    spec = evaluate.planner_spec("goal", A_ID)
+    blind = evaluate.evaluate_setting(spec, None, episodes=2, seed=11, progress=False)
+    shielded = evaluate.evaluate_setting(spec, "rdcbf", episodes=1, seed=11, progress=False)
+    assert [e.seed for e, _ in blind.collided()] == sorted(
+        (11, 12), key=lambda s: -blind.episodes[s - 11].collisions
+    )
+    assert shielded.collided() == []  # scenario A with the default shield: no contact
+    lines = report.collision_lines([blind, shielded])
+    text = "\n".join(lines)
+    assert "## Episodes with a collision" in text
+    for e, replay in blind.collided():
+        assert f"| {e.seed} | {e.collisions} |" in text
+        assert replay == evaluate.replay_command(spec, None, {}, e.seed) and replay in text
+    assert "rdcbf" not in text  # only settings with a collided episode appear
+    assert report.collision_lines([shielded]) == []
 
 
 def test_shielded_planner_reports_the_shield_statistics():

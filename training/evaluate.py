@@ -270,6 +270,14 @@ class SettingResult:
     episodes: list[Episode]
     shield_stats: dict[str, Any] | None
     dt: float
+    #: Per episode seed, the command line that reruns that episode.
+    replays: dict[int, str] = field(default_factory=dict)
+
+    def collided(self) -> list[tuple[Episode, str]]:
+        """The episodes with a collision step, most collision steps first, each with the
+        command that replays it."""
+        hit = sorted((e for e in self.episodes if e.collisions > 0), key=lambda e: -e.collisions)
+        return [(e, self.replays.get(e.seed, "")) for e in hit]
 
     def metrics(self) -> dict[str, Any]:
         """The row of the report (plain floats and ints; NaN where a metric does not apply)."""
@@ -312,6 +320,10 @@ class SettingResult:
             "relaxed": status["relaxed"] if shielded else nan,
             "braking": status["braking"] if shielded else nan,
             "backup": status["backup"] if shielded else nan,
+            "unverified_steps": (sum(e.tally.unverified_steps for e in eps) if shielded else nan),
+            "unverified_episodes": (
+                sum(e.tally.unverified_steps > 0 for e in eps) if shielded else nan
+            ),
             "n_active_mean": (
                 sum(e.tally.n_active_sum for e in eps) / steps if shielded and steps else nan
             ),
@@ -365,6 +377,7 @@ def _setting_result(spec: PolicySpec, jobs: Sequence[Job], done: Sequence[Any]) 
         episodes=episodes,
         shield_stats=dict(ShieldStats.combine(parts).summary()) if parts else None,
         dt=float(control_dt(spec.env_id)),
+        replays={job.seed: job.replay for job in jobs},
     )
 
 

@@ -58,6 +58,7 @@ TABLE_COLUMNS: tuple[tuple[str, str, str], ...] = (
     ("cost_rate", "cost rate", ".4f"),
     ("min_distance", "min dist [m]", ".3f"),
     ("h_min", "h_min", ".4f"),
+    ("unverified_episodes", "episodes w/ unverified steps", "d"),
     ("intervention_rate", "interv. rate", ".1%"),
     ("fallbacks", "fallback/relaxed/braking", "status"),
     ("filter_us_p50", "filter p50 [µs]", ".0f"),
@@ -143,6 +144,7 @@ def write_metrics(
                         "min_distance": e.min_distance,
                         "h_min": e.h_min,
                         "interventions": e.interventions,
+                        "unverified_steps": e.tally.unverified_steps,
                         "status": e.status,
                         "path_length": e.path_length,
                     }
@@ -287,13 +289,64 @@ COLUMN_NOTES = """\
 * **min dist**: smallest true robot-obstacle distance over all episodes (m, capped at the env's
   `distance_max`; 0 or below is contact).
 * **h_min**: smallest value of the shield's barrier function (`info["h_min"]`, m²; `inf`: no
-  obstacle ever came within the filter's activation distance); **interv.
+  obstacle ever came within the filter's activation distance); **episodes w/ unverified
+  steps**: episodes with a step whose command no escape was verified for
+  (`info["shield_backup"]` `qp_unverified` or `escape_unverified`: the gatekeeper's guarantee
+  did not cover it; every collision of the default shield follows such steps, so this count is
+  the leading sign of a trap); **interv.
   rate**: share of steps the shield changed the command; **fallback/relaxed/braking**: steps the
   QP was solved by the fallback solver, with slack, or replaced by the braking command.
 * **filter p50/p99**: wall-clock time of the shield's filter per step (the shield's own
   statistics); **env steps/s**: steps per second of time spent in `env.step` (shield included,
   policy excluded). `-`: does not apply (no shield).
 """
+
+
+#: At most this many collided episodes are listed per setting in ``report.md``.
+MAX_LISTED_COLLISIONS = 20
+
+
+def collision_lines(results: Sequence[SettingResult]) -> list[str]:
+    """The report's section listing every setting's collided episodes (at most
+    :data:`MAX_LISTED_COLLISIONS`, most collision steps first) with the command that replays
+    each; empty when no episode collided."""
+    rows = []
+    for r in results:
+        hit = r.collided()
+        for e, replay in hit[:MAX_LISTED_COLLISIONS]:
+            rows.append(
+                [
+                    r.policy,
+                    r.shield,
+                    str(e.seed),
+                    str(e.collisions),
+                    format_value(e.min_distance, ".3f"),
+                    str(e.tally.unverified_steps) if r.shield != "none" else "-",
+                    f"`{replay}`" if replay else "-",
+                ]
+            )
+        if len(hit) > MAX_LISTED_COLLISIONS:
+            more = f"{len(hit) - MAX_LISTED_COLLISIONS} more"
+            rows.append([r.policy, r.shield, "...", more, "", "", ""])
+    if not rows:
+        return []
+    headers = [
+        "policy",
+        "shield",
+        "seed",
+        "collision steps",
+        "min dist [m]",
+        "unverified steps",
+        "replay",
+    ]
+    return [
+        "",
+        "## Episodes with a collision",
+        "",
+        "Most collision steps first; every episode of `metrics.json` has its seed.",
+        "",
+        rollout.markdown_table(headers, rows, ["l", "l", "r", "r", "r", "r", "l"]),
+    ]
 
 
 def write_report(
@@ -356,6 +409,7 @@ def write_report(
     if params:
         lines += ["", "Shield parameters per setting (empty: the shield's defaults):", ""]
         lines += [f"* `{k}`: `{json.dumps(v, default=str)}`" for k, v in params.items()]
+    lines += collision_lines(results)
     lines += ["", "## Figures", ""]
     for title, fig in figures:
         if fig is not None:
