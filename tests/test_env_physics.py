@@ -323,3 +323,35 @@ def test_randomize_jitters_start_and_moves_groups_rigidly():
     table = [names.index(n) for n in names if n.startswith("table")]
     shift = p1[table] - p0[table]
     np.testing.assert_allclose(shift, np.tile(shift[0], (len(table), 1)), atol=1e-12)
+
+
+def test_fingers_stay_in_their_range_under_violent_commands():
+    """The shield models the fingers at their scripted opening (they are not among the 8
+    commanded dofs), so MuJoCo must hold them there: only the left finger has an actuator, the
+    right one follows through the mirror equality and both have limits. With the solver's
+    default (soft) impedance the right finger swung up to 14 cm out of its 1.5 cm travel under
+    the arm's accelerations, in every episode of scenario B, and 53 cm under these commands;
+    with the constraints made stiff (``solref`` at twice the timestep) it is under 7 mm,
+    inside the shield's margin."""
+    env = MobileManipulatorEnv(scenario=_scenario(max_episode_steps=400))
+    m, d = env.model, env.data
+    adr = [
+        m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)]
+        for n in ("finger_left", "finger_right")
+    ]
+    lo, hi = m.jnt_range[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "finger_left")]
+    rng = np.random.default_rng(0)
+    worst = 0.0
+    try:
+        env.reset(seed=0)
+        for k in range(300):
+            # full-scale commands that flip every few steps: the largest accelerations the
+            # velocity actuators produce
+            if k % 3 == 0:
+                action = rng.choice([-1.0, 1.0], size=8)
+            env.step(action)
+            q = d.qpos[adr]
+            worst = max(worst, float(np.max(np.maximum(q - hi, lo - q))))
+    finally:
+        env.close()
+    assert worst < 0.01, f"a finger left its range by {worst:.4f} m"

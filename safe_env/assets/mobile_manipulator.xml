@@ -42,8 +42,11 @@
     <default class="wrist">
       <joint type="hinge" axis="0 0 1" armature="0.02"/>
     </default>
+    <!-- fingers: stiff limits and mirror (solref at twice the timestep). The shield models the
+         fingers at their scripted opening; with the default soft impedance the unactuated right
+         finger swung up to 14 cm out of its travel under the arm's accelerations. -->
     <default class="finger">
-      <joint type="slide" range="0 0.015" armature="0.002"/>
+      <joint type="slide" range="0 0.015" armature="0.002" solreflimit="0.004 1"/>
     </default>
   </default>
 
@@ -160,7 +163,7 @@
 
   <equality>
     <!-- the right finger mirrors the left one (one gripper command) -->
-    <joint name="finger_mirror" joint1="finger_right" joint2="finger_left" polycoef="0 1 0 0 0"/>
+    <joint name="finger_mirror" joint1="finger_right" joint2="finger_left" polycoef="0 1 0 0 0" solref="0.004 1"/>
   </equality>
 
   <actuator>
