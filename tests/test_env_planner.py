@@ -103,13 +103,16 @@ def test_planner_argument_errors():
 
 class _StaticRouteB:
     """Scenario B's static clutter: after the grasp, turn the arm (pan +90 deg) and follow a
-    route between the pillars, through the middle of the archway and under the table."""
+    route between the pillars, through the archway and under the table. The panned arm's elbow
+    reaches farther left than its wrist reaches right, so the route passes the archway 3 cm
+    right of its middle (on the middle line the elbow touched `arch_left` in seed 0 once the
+    fingers stopped swinging, 2026-12-16)."""
 
     ROUTE = (
         (-0.85, 1.2),
         (-0.45, 2.2),
-        (0.0, 2.5),
-        (0.0, 3.75),
+        (0.03, 2.5),
+        (0.03, 3.75),
         (-0.25, 4.3),
         (-0.2, 5.0),
         (-0.15, 5.5),
