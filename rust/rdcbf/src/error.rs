@@ -64,6 +64,19 @@ pub fn ensure_finite(name: &'static str, value: f64) -> Result<()> {
     }
 }
 
+/// Returns `Err(NonFinite)` when `value` is NaN or infinite, `Err(InvalidArgument)` naming it
+/// when it is `<= 0`.
+pub fn ensure_positive(name: &'static str, value: f64) -> Result<()> {
+    ensure_finite(name, value)?;
+    if value <= 0.0 {
+        return Err(RdcbfError::InvalidArgument {
+            name,
+            reason: format!("must be > 0, got {value}"),
+        });
+    }
+    Ok(())
+}
+
 /// Returns `Err(NonFinite)` naming the first non-finite entry of `values`.
 pub fn ensure_all_finite<'a>(
     name: &'static str,

@@ -6,7 +6,7 @@ use crate::backup::{
     ESCAPE_DIRECTIONS,
 };
 use crate::barrier::{JointColumns, PhiTerms};
-use crate::error::{ensure_all_finite, ensure_finite, RdcbfError, Result};
+use crate::error::{ensure_all_finite, ensure_positive, RdcbfError, Result};
 use crate::kinematics::{FkState, RobotModel};
 use crate::math::{Jacobian, Point3, Real, Vector3, VectorN, NDOF};
 use crate::observer::{estimation_error_bound, sampling_error_bound, DisturbanceObserver};
@@ -376,7 +376,7 @@ impl Filter {
         ensure_all_finite("q", q.iter())?;
         ensure_all_finite("qdot", qdot.iter())?;
         ensure_all_finite("u_nom", u_nom.iter())?;
-        check_dt(dt)?;
+        ensure_positive("dt", dt)?;
         if let Some((q_prev, u_prev)) = self.previous {
             self.observer.update(&q_prev, &u_prev, q, dt)?;
         }
@@ -611,7 +611,7 @@ impl Filter {
     ) -> Result<Vec<EscapeVerdict>> {
         ensure_all_finite("q", q.iter())?;
         ensure_all_finite("u_nom", u_nom.iter())?;
-        check_dt(dt)?;
+        ensure_positive("dt", dt)?;
         let p = self.params;
         let mut observer = self.observer.clone();
         if let Some((q_prev, u_prev)) = self.previous {
@@ -859,20 +859,6 @@ impl Filter {
     }
 }
 
-/// The QP's settings for `params`: the paper's shared slack for [`Feasibility::None`], the
-/// lexicographic least violation by priority class otherwise.
-/// `Ok` when the step's period `dt` is finite and > 0, else an error naming `dt`.
-fn check_dt(dt: Real) -> Result<()> {
-    ensure_finite("dt", dt)?;
-    if dt <= 0.0 {
-        return Err(RdcbfError::InvalidArgument {
-            name: "dt",
-            reason: format!("must be > 0, got {dt}"),
-        });
-    }
-    Ok(())
-}
-
 /// Fills `out` with the gatekeeper's candidates for one step and returns how many: the
 /// [`order_candidates`] order around `u_nom`'s base velocity, each direction at the fastest
 /// speed the base's bounds allow once `d_hat` is cancelled ([`escape_velocity`]). The step and
@@ -950,6 +936,8 @@ fn search_from_now<'a>(
     }
 }
 
+/// The QP's settings for `params`: the paper's shared slack for [`Feasibility::None`], the
+/// lexicographic least violation by priority class otherwise.
 fn qp_settings(params: &FilterParams) -> QpSettings {
     QpSettings {
         relaxation: if params.feasibility.extended() {

@@ -65,7 +65,7 @@
 //! `B + S` (measured in `tests/observer.rs`). A filter that certifies safety with `B` alone
 //! should keep `alpha dt` well below 0.4 or add `S`.
 
-use crate::error::{ensure_all_finite, ensure_finite, RdcbfError, Result};
+use crate::error::{ensure_all_finite, ensure_finite, ensure_positive, RdcbfError, Result};
 use crate::math::{Real, VectorN};
 
 /// The large-`alpha dt` limit `3/4` of the sampling factor `rho` (module docs, "The sampling
@@ -96,7 +96,7 @@ impl DisturbanceObserver {
     /// assert!(DisturbanceObserver::new(0.0).is_err());
     /// ```
     pub fn new(alpha: Real) -> Result<Self> {
-        check_alpha(alpha)?;
+        ensure_positive("alpha", alpha)?;
         Ok(Self {
             alpha,
             d_hat: VectorN::zeros(),
@@ -154,13 +154,7 @@ impl DisturbanceObserver {
         x_now: &VectorN,
         dt: Real,
     ) -> Result<&VectorN> {
-        ensure_finite("dt", dt)?;
-        if dt <= 0.0 {
-            return Err(RdcbfError::InvalidArgument {
-                name: "dt",
-                reason: format!("must be > 0, got {dt}"),
-            });
-        }
+        ensure_positive("dt", dt)?;
         ensure_all_finite("x_prev", x_prev.iter())?;
         ensure_all_finite("u_applied", u_applied.iter())?;
         ensure_all_finite("x_now", x_now.iter())?;
@@ -173,17 +167,6 @@ impl DisturbanceObserver {
         self.d_hat = next;
         Ok(&self.d_hat)
     }
-}
-
-fn check_alpha(alpha: Real) -> Result<()> {
-    ensure_finite("alpha", alpha)?;
-    if alpha <= 0.0 {
-        return Err(RdcbfError::InvalidArgument {
-            name: "alpha",
-            reason: format!("must be > 0, got {alpha}"),
-        });
-    }
-    Ok(())
 }
 
 fn check_non_negative(name: &'static str, value: Real) -> Result<()> {
@@ -228,7 +211,7 @@ pub fn estimation_error_bound(
     t: Real,
 ) -> Result<Real> {
     check_non_negative("e0", e0)?;
-    check_alpha(alpha)?;
+    ensure_positive("alpha", alpha)?;
     ensure_finite("mu", mu)?;
     check_non_negative("omega1", omega1)?;
     check_non_negative("t", t)?;
@@ -287,7 +270,7 @@ pub fn sampling_factor(beta: Real) -> Real {
 /// assert!((sampling_error_bound(1000.0, 3.0, 0.01, 1e3).unwrap() - 0.0225).abs() < 1e-15);
 /// ```
 pub fn sampling_error_bound(alpha: Real, omega1: Real, dt: Real, t: Real) -> Result<Real> {
-    check_alpha(alpha)?;
+    ensure_positive("alpha", alpha)?;
     check_non_negative("omega1", omega1)?;
     check_non_negative("dt", dt)?;
     check_non_negative("t", t)?;

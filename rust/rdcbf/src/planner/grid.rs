@@ -2,7 +2,7 @@
 //! the distance between the robot (its collision capsules, the base at the cell's centre, the
 //! arm in that posture) and the nearest static obstacle, capped at the distance that matters.
 
-use crate::error::{ensure_all_finite, ensure_finite, RdcbfError, Result};
+use crate::error::{ensure_all_finite, ensure_positive, RdcbfError, Result};
 use crate::math::{Point3, Real, Vector3};
 use crate::obstacle::{Obstacle, Shape};
 
@@ -28,13 +28,7 @@ impl GridSpec {
     pub fn covering(lo: [Real; 2], hi: [Real; 2], resolution: Real) -> Result<Self> {
         ensure_all_finite("lo", lo.iter())?;
         ensure_all_finite("hi", hi.iter())?;
-        ensure_finite("resolution", resolution)?;
-        if resolution <= 0.0 {
-            return Err(RdcbfError::InvalidArgument {
-                name: "resolution",
-                reason: format!("must be > 0, got {resolution}"),
-            });
-        }
+        ensure_positive("resolution", resolution)?;
         if !(hi[0] > lo[0] && hi[1] > lo[1]) {
             return Err(RdcbfError::InvalidArgument {
                 name: "hi",
