@@ -159,7 +159,7 @@ def test_planner_evaluation_is_deterministic_and_counts_collisions():
     assert trace["goals"] == [[0.0, 2.0]]
 
 
-def test_the_report_lists_each_collided_episode_with_its_replay_command(tmp_path):
+def test_the_report_lists_each_collided_episode_with_its_replay_command():
     from training import report
 
     spec = evaluate.planner_spec("goal", A_ID)
