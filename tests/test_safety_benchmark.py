@@ -579,11 +579,15 @@ def test_video_of_the_worst_episodes(standin, tmp_path):
 
 def test_merge_replaces_a_rerun_variant_and_keeps_the_others(standin, tmp_path):
     """Run two variants, rerun one into another folder: the merge has the first run's other
-    variant, the rerun's episodes of the rerun one, and the paired table between them."""
+    variant, the rerun's episodes of the rerun one, in task order, and the paired table between
+    them."""
     both, again, merged = tmp_path / "both", tmp_path / "again", tmp_path / "merged"
     argv = [*TINY, "--tiers", "easy", "--max-steps", "5"]
     sb.main([*argv, "--variants", "none", "rdcbf", "--out", str(both)])
     sb.main([*argv, "--variants", "rdcbf", "--max-steps", "3", "--out", str(again)])
+    # workers finish in any order and episodes.jsonl keeps theirs: the merge restores task order
+    log = both / "episodes.jsonl"
+    log.write_text("".join(reversed(log.read_text(encoding="utf-8").splitlines(True))))
     assert sb.main(["--merge", str(both), str(again), "--out", str(merged)]) == merged / "report.md"
     rows = read_csv(merged / "episodes.csv")
     assert [(r["variant"], r["steps"]) for r in rows] == [("none", "5"), ("rdcbf", "3")]

@@ -1063,8 +1063,9 @@ def write_outputs(
 
 
 def merge_runs(folders: Sequence[str | Path], out: str | Path) -> Path:
-    """One report from several report folders: their episodes in the order of the folders,
-    a later folder's episode replacing an earlier one's with the same tier, seed, family,
+    """One report from several report folders: their episodes in task order (tier, seed,
+    family, variant, planner; tiers, variants and planners ranked as the folders list them), a
+    later folder's episode replacing an earlier one's with the same tier, seed, family,
     variant and planner (a rerun of one variant after a change updates the earlier run, the
     other variants' episodes kept). Each folder needs ``results.json`` (its metadata) and
     ``episodes.jsonl``, and all must share one ``--obstacle-speed`` (episodes carry no speed
@@ -1090,7 +1091,26 @@ def merge_runs(folders: Sequence[str | Path], out: str | Path) -> Path:
     first = metas[0]
     keep = ("tiers", "scenarios", "seeds", "families", "generator", "obstacle_speed")
     meta: dict[str, Any] = {k: first.get(k) for k in keep if k in first}
-    records = list(merged.values())
+    # episodes.jsonl is in the order episodes finished (workers race), so put the merged
+    # records back in the order build_tasks makes them: tier, seed, family, variant, planner
+    order = {
+        field: {
+            v: i for i, v in enumerate(dict.fromkeys(x for m in metas for x in m.get(key) or []))
+        }
+        for field, key in (("tier", "tiers"), ("variant", "variants"), ("planner", "planners"))
+    }
+
+    def task_order(record: Mapping[str, Any]) -> tuple[Any, ...]:
+        rank = {f: order[f].get(str(record[f]), len(order[f])) for f in order}
+        return (
+            rank["tier"],
+            int(record["seed"]),
+            str(record.get("family") or ""),
+            rank["variant"],
+            rank["planner"],
+        )
+
+    records = sorted(merged.values(), key=task_order)
     meta |= {
         "command": ["python", "-m", MODULE, "--merge", *map(str, folders), "--out", str(out)],
         "merged_from": [shlex.join(m.get("command") or [MODULE]) for m in metas],
