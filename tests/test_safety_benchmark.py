@@ -577,6 +577,22 @@ def test_video_of_the_worst_episodes(standin, tmp_path):
     assert (videos and "[video](videos/" in report) or "Videos skipped" in report
 
 
+def test_merge_keeps_the_order_families_were_asked_in(standin, tmp_path):
+    """Families given out of alphabetical order come back from a merge in that order, each seed's
+    episodes together, however the log had them."""
+    run, merged = tmp_path / "run", tmp_path / "merged"
+    families = ["crossing", "approach"]
+    argv = [*TINY, "--scenarios", "2", "--tiers", "easy", "--max-steps", "2"]
+    sb.main([*argv, "--variants", "none", "--families", *families, "--out", str(run)])
+    log = run / "episodes.jsonl"
+    log.write_text("".join(reversed(log.read_text(encoding="utf-8").splitlines(True))))
+    sb.main(["--merge", str(run), "--out", str(merged)])
+    rows = read_csv(merged / "episodes.csv")
+    assert [(r["seed"], r["family"]) for r in rows] == [
+        (seed, family) for seed in ("0", "1") for family in families
+    ]
+
+
 def test_merge_replaces_a_rerun_variant_and_keeps_the_others(standin, tmp_path):
     """Run two variants, rerun one into another folder: the merge has the first run's other
     variant, the rerun's episodes of the rerun one, in task order, and the paired table between

@@ -1097,15 +1097,22 @@ def merge_runs(folders: Sequence[str | Path], out: str | Path) -> Path:
         field: {
             v: i for i, v in enumerate(dict.fromkeys(x for m in metas for x in m.get(key) or []))
         }
-        for field, key in (("tier", "tiers"), ("variant", "variants"), ("planner", "planners"))
+        for field, key in (
+            ("tier", "tiers"),
+            ("family", "families"),
+            ("variant", "variants"),
+            ("planner", "planners"),
+        )
     }
 
     def task_order(record: Mapping[str, Any]) -> tuple[Any, ...]:
-        rank = {f: order[f].get(str(record[f]), len(order[f])) for f in order}
+        rank = {f: order[f].get(str(record.get(f) or ""), len(order[f])) for f in order}
+        family = str(record.get("family") or "")
         return (
             rank["tier"],
             int(record["seed"]),
-            str(record.get("family") or ""),
+            rank["family"],
+            family,
             rank["variant"],
             rank["planner"],
         )
