@@ -10,6 +10,7 @@ use pyo3::types::{PyDict, PyList, PyTuple};
 use std::sync::Arc;
 use std::time::Instant;
 
+use rdcbf::error::ensure_positive;
 use rdcbf::filter::{BackupUse, Filter, Limits, Outcome, Report};
 use rdcbf::kinematics::RobotModel;
 use rdcbf::math::{Real, VectorN, NDOF};
@@ -240,13 +241,10 @@ pub(crate) fn obstacles_from_list(
     Ok(())
 }
 
+/// The core's check of a step's period (finite and > 0), made before anything is converted or
+/// replaced, so a bad `dt` leaves the filter's obstacles as they were.
 fn check_dt(dt: f64) -> PyResult<()> {
-    if !(dt.is_finite() && dt > 0.0) {
-        return Err(invalid(format!(
-            "argument `dt` must be finite and > 0, got {dt}"
-        )));
-    }
-    Ok(())
+    ensure_positive("dt", dt).map_err(to_py)
 }
 
 /// The RDCBF safety filter.
