@@ -68,6 +68,12 @@ def read_csv(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(f))
 
 
+def reverse_log(folder: Path) -> None:
+    """Reverses a run's ``episodes.jsonl``, as if its workers had finished in the other order."""
+    log = folder / "episodes.jsonl"
+    log.write_text("".join(reversed(log.read_text(encoding="utf-8").splitlines(True))))
+
+
 def without_timing(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return [{k: v for k, v in r.items() if k not in sb.TIMING_FIELDS} for r in rows]
 
@@ -584,8 +590,7 @@ def test_merge_keeps_the_order_families_were_asked_in(standin, tmp_path):
     families = ["crossing", "approach"]
     argv = [*TINY, "--scenarios", "2", "--tiers", "easy", "--max-steps", "2"]
     sb.main([*argv, "--variants", "none", "--families", *families, "--out", str(run)])
-    log = run / "episodes.jsonl"
-    log.write_text("".join(reversed(log.read_text(encoding="utf-8").splitlines(True))))
+    reverse_log(run)
     sb.main(["--merge", str(run), "--out", str(merged)])
     rows = read_csv(merged / "episodes.csv")
     assert [(r["seed"], r["family"]) for r in rows] == [
@@ -602,8 +607,7 @@ def test_merge_replaces_a_rerun_variant_and_keeps_the_others(standin, tmp_path):
     sb.main([*argv, "--variants", "none", "rdcbf", "--out", str(both)])
     sb.main([*argv, "--variants", "rdcbf", "--max-steps", "3", "--out", str(again)])
     # workers finish in any order and episodes.jsonl keeps theirs: the merge restores task order
-    log = both / "episodes.jsonl"
-    log.write_text("".join(reversed(log.read_text(encoding="utf-8").splitlines(True))))
+    reverse_log(both)
     assert sb.main(["--merge", str(both), str(again), "--out", str(merged)]) == merged / "report.md"
     rows = read_csv(merged / "episodes.csv")
     assert [(r["variant"], r["steps"]) for r in rows] == [("none", "5"), ("rdcbf", "3")]

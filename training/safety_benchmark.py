@@ -1064,7 +1064,8 @@ def write_outputs(
 
 def merge_runs(folders: Sequence[str | Path], out: str | Path) -> Path:
     """One report from several report folders: their episodes in task order (tier, seed,
-    family, variant, planner; tiers, variants and planners ranked as the folders list them), a
+    family, variant, planner; tiers, families, variants and planners ranked as the folders list
+    them), a
     later folder's episode replacing an earlier one's with the same tier, seed, family,
     variant and planner (a rerun of one variant after a change updates the earlier run, the
     other variants' episodes kept). Each folder needs ``results.json`` (its metadata) and
