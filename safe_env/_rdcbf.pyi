@@ -90,6 +90,7 @@ class FilterParams:
     backup_margin: float
     backup_buffer: float
     backup_turn: float
+    backup_stop_share: float
     feasibility: str
     self_collision: bool
     floor: bool

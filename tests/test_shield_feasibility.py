@@ -45,6 +45,14 @@ def test_backup_turn_is_a_share_of_the_measured_speed(env):
             make_filter(env.robot_description, make_params("rdcbf", {"backup_turn": bad}))
 
 
+def test_backup_stop_share_is_off_by_default_and_below_one(env):
+    assert _rdcbf.FilterParams().backup_stop_share == 0.0
+    make_filter(env.robot_description, make_params("rdcbf", {"backup_stop_share": 0.9}))
+    for bad in (-0.1, 1.0, float("nan")):
+        with pytest.raises(safe_env.InvalidInputError, match=r"backup_stop_share.*\[0, 1\)"):
+            make_filter(env.robot_description, make_params("rdcbf", {"backup_stop_share": bad}))
+
+
 def test_far_obstacles_leave_both_filters_alike(env):
     default, paper = _filters(env)
     q, qdot = env.robot_state()
@@ -221,3 +229,21 @@ def test_explain_escapes_names_what_closed_every_way_out_and_changes_nothing():
         # A verified escape has no blocker (an unverified one without one left the workspace).
         assert all(e["blocker"] is None for e in escapes if e["verified"]), k
     assert seen_unverified > 0
+
+
+def test_the_cautious_configuration_keeps_the_base_out_of_a_gap_between_two_streams():
+    """``gen-easy-crossing-9705`` (held out): four crossers in two streams. Checked over the
+    default 0.6 s, the base stops between the streams while that verifies, the gap closes
+    within the next 0.6 s and MuJoCo reports contact. Checked over 1 s, with escapes that may
+    stop short of structures (README, "A longer look-ahead and stopping short of structures"),
+    the answer that leads into the gap is refused while a way round is open."""
+
+    def run(label: str) -> dict:
+        task = sb.EpisodeTask(0, "easy", 9705, sb.parse_variant(label))
+        record, _ = sb.run_scenario(task, sb.scenario_of(task))
+        return record
+
+    default = run("rdcbf")
+    cautious = run("rdcbf:backup_horizon=1.0,backup_stop_share=0.9")
+    assert default["collided"] and default["unverified_steps"] > 0
+    assert not cautious["collided"] and cautious["success"]

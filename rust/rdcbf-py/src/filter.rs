@@ -394,8 +394,10 @@ impl PyFilter {
     /// Every escape the gatekeeper's search from now would check if `step` were called next
     /// with these arguments, in its order, without changing the filter: a list of dicts with
     /// `velocity` (the base's (vx, vy), m/s), `committed` (the committed escape's slot),
-    /// `verified`, `survival` (s), `clearance` (m) and `blocker` (the index of the obstacle
-    /// that ends it first, or None). For diagnostics.
+    /// `verified` (straight, over the horizon), `survival` (s), `clearance` (m), `blocker` (the
+    /// index of the obstacle that ends it first, or None) and `stop` (when the straight escape
+    /// fails but stopping short of a structure verifies: the drive time in s, else None). For
+    /// diagnostics.
     #[pyo3(signature = (q, u_nom, dt, obstacles = None))]
     fn explain_escapes<'py>(
         &mut self,
@@ -423,6 +425,7 @@ impl PyFilter {
             d.set_item("survival", e.verdict.survival)?;
             d.set_item("clearance", e.verdict.clearance)?;
             d.set_item("blocker", e.blocker)?;
+            d.set_item("stop", e.stop)?;
             out.append(d)?;
         }
         Ok(out)

@@ -173,15 +173,36 @@ impl CheckSetup<'_> {
     /// `-inf` the full verdict, and the best survival found so far ranks candidates without
     /// walking the rest of those that cannot beat it.
     pub fn check(&self, v_b: &Vector3, floor: Real) -> Verdict {
+        self.walk_all(v_b, Real::INFINITY, floor, false)
+    }
+
+    /// As [`check`](Self::check), for the backup that drives the base at `v_b` for `stop`
+    /// seconds from `t0` and then stands still to the horizon (the arm held throughout): the
+    /// braking backup of the backup-CBF papers, which no structure can end once it stands.
+    pub fn check_stopping(&self, v_b: &Vector3, stop: Real, floor: Real) -> Verdict {
+        self.walk_all(v_b, stop.max(0.0), floor, false)
+    }
+
+    /// The straight backup at `v_b` checked against the structures (obstacles measured
+    /// static) and the workspace alone: its survival is when the first of them ends it.
+    pub fn check_structures(&self, v_b: &Vector3) -> Verdict {
+        self.walk_all(v_b, Real::INFINITY, Real::NEG_INFINITY, true)
+    }
+
+    /// The walk of every pair for the backup that drives at `v_b` until `t0 + stop` and stands
+    /// still after it, over the structures alone when `structures_only`.
+    fn walk_all(&self, v_b: &Vector3, stop: Real, floor: Real, structures_only: bool) -> Verdict {
         let mut verdict = Verdict {
             verified: true,
             survival: self.horizon,
             clearance: Real::INFINITY,
         };
+        let stops = self.t0 + stop < self.horizon;
         if let Some((base, [x_min, x_max, y_min, y_max])) = self.workspace {
             let exit =
                 exit_time(base.x, v_b.x, x_min, x_max).min(exit_time(base.y, v_b.y, y_min, y_max));
-            if self.t0 + exit < self.horizon {
+            // A base that stops first stays inside.
+            if exit <= stop && self.t0 + exit < self.horizon {
                 verdict.verified = false;
                 verdict.survival = self.t0 + exit;
                 if verdict.survival < floor {
@@ -192,7 +213,16 @@ impl CheckSetup<'_> {
         let shape0 = self.tube_shape(self.t0);
         for (obs, &eps_v) in self.obstacles.iter().zip(self.eps_v) {
             let pr = self.predict(obs, eps_v);
-            let rel_speed = (pr.velocity - v_b).norm();
+            if structures_only && pr.moving {
+                continue;
+            }
+            // Once the base stands, the pair closes at the obstacle's own speed: the larger of
+            // the two bounds the rate over the whole backup.
+            let rel_speed = if stops {
+                (pr.velocity - v_b).norm().max(pr.velocity.norm())
+            } else {
+                (pr.velocity - v_b).norm()
+            };
             let tolerance = if pr.moving {
                 self.tolerance + self.moving_buffer
             } else {
@@ -217,6 +247,7 @@ impl CheckSetup<'_> {
                     (pr.clear_r, tolerance),
                     (pr.centre, pr.bound + pr.sphere_r),
                     (&pr.velocity, v_b),
+                    stop,
                     pr.eps_v,
                     rate,
                     end,
@@ -330,6 +361,7 @@ impl CheckSetup<'_> {
         (clear_r, tolerance): (Real, Real),
         (centre, bound): (Point3, Real),
         (velocity, v_b): (&Vector3, &Vector3),
+        stop: Real,
         eps_v: Real,
         rate: Real,
         end: Real,
@@ -337,7 +369,7 @@ impl CheckSetup<'_> {
         let mut t = self.t0;
         let mut c_min = Real::INFINITY;
         for _ in 0..MAX_ADVANCE_STEPS {
-            let offset = velocity * t - v_b * (t - self.t0);
+            let offset = velocity * t - v_b * (t - self.t0).min(stop);
             // The bounding spheres first: a lower bound on the clearance, cheap.
             let sphere = (cap.centre - centre - offset).norm() - cap.reach - bound;
             let growth = eps_v * t + self.tube(cap.drift, t);
@@ -597,12 +629,17 @@ mod tests {
 
     /// Brute force: the clearance at densely sampled times.
     fn sampled_min(s: &CheckSetup<'_>, v_b: &Vector3) -> Real {
+        sampled_min_stopping(s, v_b, Real::INFINITY)
+    }
+
+    /// [`sampled_min`] for the backup that drives at `v_b` for `stop` s and then stands.
+    fn sampled_min_stopping(s: &CheckSetup<'_>, v_b: &Vector3, stop: Real) -> Real {
         let mut best = Real::INFINITY;
         for k in 0..=20_000 {
             let t = s.t0 + (s.horizon - s.t0) * k as Real / 20_000.0;
             for (obs, &eps) in s.obstacles.iter().zip(s.eps_v) {
                 for cap in s.capsules {
-                    let off = obs.velocity * t - v_b * (t - s.t0);
+                    let off = obs.velocity * t - v_b * (t - s.t0).min(stop);
                     let growth = eps * t + s.tube(cap.drift, t);
                     best = best.min(exact_clearance(cap, obs, &off, margin_of(s, obs), growth));
                 }
@@ -676,6 +713,119 @@ mod tests {
             }
         }
         assert!(verified > 50 && rejected > 20, "{verified} / {rejected}");
+    }
+
+    #[test]
+    fn verified_stopping_backups_never_touch_under_dense_sampling() {
+        // As above, for backups that drive for a random time and then stand: whenever the
+        // check verifies one, the densely sampled clearance of that motion is >= 0.
+        let mut next = uniform(0x5851_f42d_4c95_7f2du64);
+        let (mut verified, mut rejected) = (0, 0);
+        for _ in 0..400 {
+            let caps = [CapsuleSnapshot::new(
+                Point3::new(0.0, 0.0, 0.1),
+                Point3::new(0.2, 0.1, 1.0),
+                0.2,
+                0.3 * next(),
+            )];
+            let p = Point3::new(4.0 * next() - 2.0, 4.0 * next() - 2.0, 0.5);
+            // Half of them structures, the rest movers.
+            let v = if next() < 0.5 {
+                Vector3::zeros()
+            } else {
+                Vector3::new(2.0 * next() - 1.0, 2.0 * next() - 1.0, 0.0) * 0.9
+            };
+            let o = if next() < 0.5 {
+                Obstacle::sphere(p, 0.1 + 0.2 * next(), v).unwrap()
+            } else {
+                pillar(p.x, p.y, [0.05 + 0.2 * next(), 0.05 + 0.2 * next()], v)
+            };
+            let obs = [o];
+            let eps = [0.1 * next()];
+            let s = CheckSetup {
+                tube_gain: if next() < 0.5 { 0.0 } else { 10.0 },
+                ..setup(&caps, &obs, &eps)
+            };
+            let dir = escape_direction((next() * ESCAPE_DIRECTIONS as Real) as usize);
+            // A quarter of them flee at the mover's own velocity (its gap then closes only
+            // once the base stands).
+            let v_b = if v.norm() > 0.0 && next() < 0.25 {
+                v
+            } else {
+                dir * (0.5 + next() * 0.9)
+            };
+            let stop = next() * 1.2;
+            let verdict = s.check_stopping(&v_b, stop, Real::NEG_INFINITY);
+            let truth = sampled_min_stopping(&s, &v_b, stop);
+            if verdict.verified {
+                verified += 1;
+                assert!(
+                    truth >= -1e-9,
+                    "verified but sampled clearance {truth}: stop {stop}, {verdict:?}"
+                );
+            } else {
+                rejected += 1;
+            }
+        }
+        assert!(verified > 50 && rejected > 20, "{verified} / {rejected}");
+    }
+
+    #[test]
+    fn stopping_short_of_a_pillar_verifies_where_driving_on_does_not() {
+        // A pillar 10 cm square whose near face is 0.8 m ahead of the robot's axis (radius
+        // 0.2): driving on at 1 m/s reaches it within the 1 s horizon, stopping before does not.
+        let caps = robot();
+        let obs = [pillar(0.85, 0.0, [0.05, 0.05], Vector3::zeros())];
+        let eps = [0.0];
+        let s = setup(&caps, &obs, &eps);
+        let v = Vector3::new(1.0, 0.0, 0.0);
+        assert!(!s.verifies(&v));
+        let walls = s.check_structures(&v);
+        // 0.8 - 0.2 (radius) - 0.01 (tolerance) = 0.59 m at 1 m/s, found within a tolerance.
+        assert!(!walls.verified);
+        assert!((walls.survival - 0.59).abs() < 0.011, "{walls:?}");
+        assert!(
+            s.check_stopping(&v, 0.9 * walls.survival, s.horizon)
+                .verified
+        );
+        assert!(
+            !s.check_stopping(&v, 1.1 * walls.survival, s.horizon)
+                .verified
+        );
+        // Sideways the pillar is not in the way; standing still at once is verified too.
+        assert!(s.check_structures(&Vector3::new(0.0, 1.0, 0.0)).verified);
+        assert!(s.check_stopping(&v, 0.0, s.horizon).verified);
+        // check_structures ignores what moves: a sphere coming head on ends the escape, not
+        // its structure check.
+        let mover = [Obstacle::sphere(Point3::new(1.5, 0.0, 0.5), 0.1, -v).unwrap()];
+        let m = setup(&caps, &mover, &eps);
+        assert!(!m.verifies(&v));
+        assert!(m.check_structures(&v).verified);
+        // Stopping does not save the backup from a mover that keeps coming.
+        assert!(!m.check_stopping(&v, 0.2, m.horizon).verified);
+        // A mover following at the escape's own velocity, 0.3 m behind: it never gains while
+        // the base drives, and catches it once the base stands (the walk's rate must be the
+        // closing speed after the stop, not the zero one before it).
+        let follower = [Obstacle::sphere(Point3::new(-0.6, 0.0, 0.5), 0.1, v * 0.8).unwrap()];
+        let f = setup(&caps, &follower, &eps);
+        assert!(f.verifies(&(v * 0.8)));
+        let stopping = f.check_stopping(&(v * 0.8), 0.1, f.horizon);
+        assert!(!stopping.verified, "{stopping:?}");
+        assert!(sampled_min_stopping(&f, &(v * 0.8), 0.1) < 0.0);
+    }
+
+    #[test]
+    fn the_workspace_edge_ends_a_straight_escape_but_not_one_that_stops_before_it() {
+        let caps = robot();
+        let s = CheckSetup {
+            workspace: Some((Point3::origin(), [-1.0, 0.5, -1.0, 1.0])),
+            ..setup(&caps, &[], &[])
+        };
+        let v = Vector3::new(1.0, 0.0, 0.0);
+        let walls = s.check_structures(&v);
+        assert!(!walls.verified && (walls.survival - 0.5).abs() < 1e-12);
+        assert!(s.check_stopping(&v, 0.45, s.horizon).verified);
+        assert!(!s.check_stopping(&v, 0.55, s.horizon).verified);
     }
 
     #[test]

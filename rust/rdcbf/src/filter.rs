@@ -132,6 +132,9 @@ pub struct EscapeVerdict {
     /// The obstacle (its index in the list) whose pair fails first, or `None` when none does
     /// (verified, or only the workspace ends the escape).
     pub blocker: Option<usize>,
+    /// When the straight escape is not verified but stopping short of a structure is
+    /// ([`FilterParams::backup_stop_share`]): how long (s) that backup drives before it stands.
+    pub stop: Option<Real>,
 }
 
 /// What one filter step did.
@@ -417,7 +420,8 @@ impl Filter {
     }
 
     /// The gatekeeper: keeps the QP's answer `u_qp` if an escape is verified from the state it
-    /// leads to, else applies a verified escape from now (module [`crate::backup`]). An answer
+    /// leads to, else applies a verified escape from now (module [`crate::backup`]); an escape
+    /// that a structure ends may stop short of it (`verified_escape`). An answer
     /// that retreats against the nominal gives way to a verified escape from now that keeps
     /// more of the nominal's direction (docs/architecture.md, "Herding").
     fn gatekeeper(
@@ -448,6 +452,7 @@ impl Filter {
         fill_eps_v(&p, obstacles, &mut b.eps_v);
 
         let (lo, hi) = (&self.limits.velocity_lo, &self.limits.velocity_hi);
+        let stop_share = p.backup_stop_share;
         let mut buffer = [Vector3::zeros(); ESCAPE_DIRECTIONS + 2];
         let n = escape_candidates(b.committed, &self.limits, &d_hat, u_nom, &mut buffer);
         let candidates = &buffer[..n];
@@ -500,29 +505,25 @@ impl Filter {
                 static_margin: p.margin,
                 ..now
             };
-            if let Some(v) = candidates
+            let ahead = candidates
                 .iter()
-                .filter(|v| v.norm() > 1e-9 && cosine(v) > qp_cosine)
-                .find(|v| aside.verifies(v))
-            {
-                b.committed = Some(*v);
-                return Ok((command(v), BackupUse::Escape, now.horizon));
+                .filter(|v| v.norm() > 1e-9 && cosine(v) > qp_cosine);
+            if let Some(v) = first_verified(&aside, ahead, stop_share, dt) {
+                b.committed = Some(v);
+                return Ok((command(&v), BackupUse::Escape, now.horizon));
             }
         }
-        for v in candidates {
-            if after.verifies(v) {
-                b.committed = Some(*v);
-                return Ok((*u_qp, BackupUse::QpVerified, after.horizon));
-            }
+        if let Some(v) = first_verified(&after, candidates.iter(), stop_share, dt) {
+            b.committed = Some(v);
+            return Ok((*u_qp, BackupUse::QpVerified, after.horizon));
         }
 
         // The verified escape from now closest to the nominal direction (the least change of
         // what the caller wants; the committed one is not preferred here: re-committing to the
         // same retreat lets an obstacle herd the robot ahead of it).
         let skip = usize::from(b.committed.is_some());
-        let verified = side_first(b.committed, &candidates[skip..])
-            .find(|v| now.verifies(v))
-            .copied();
+        let order = side_first(b.committed, &candidates[skip..]);
+        let verified = first_verified(&now, order, stop_share, dt);
         let qp_feasible = !outcome.infeasible();
         // The escape with the least penetration, when every escape fails at once and no
         // command keeps every barrier (below).
@@ -657,11 +658,17 @@ impl Filter {
                         blocker = Some((j, one.survival));
                     }
                 }
+                let stop = if verdict.verified {
+                    None
+                } else {
+                    verified_escape(&setup, v, p.backup_stop_share, dt)
+                };
                 EscapeVerdict {
                     velocity: *v,
                     committed: k == 0 && self.backup.committed.is_some(),
                     verdict,
                     blocker: blocker.map(|(j, _)| j),
+                    stop,
                 }
             })
             .collect();
@@ -878,6 +885,56 @@ fn escape_candidates(
     })
 }
 
+/// Whether `setup` verifies the escape at `v`: straight over the horizon, or else, when a
+/// structure or the workspace's edge ends the straight escape after `t` seconds, as the backup
+/// that drives for `share t` and then stands still (stopping short of structures; none for
+/// `share = 0` or standing still). The drive must last at least the control period `dt`, for
+/// which the escape's command is held.
+///
+/// # Returns
+/// `Some(INFINITY)` for the straight escape, `Some(stop)` with the drive time (s from
+/// `setup.t0`) for the stopping one, `None` when neither verifies.
+fn verified_escape(setup: &CheckSetup<'_>, v: &Vector3, share: Real, dt: Real) -> Option<Real> {
+    if setup.verifies(v) {
+        return Some(Real::INFINITY);
+    }
+    stops_short(setup, v, share, dt)
+}
+
+/// The first of `candidates`, in their order, that [`verified_escape`] verifies (straight or
+/// stopping short of a structure).
+fn first_verified<'a>(
+    setup: &CheckSetup<'_>,
+    mut candidates: impl Iterator<Item = &'a Vector3>,
+    share: Real,
+    dt: Real,
+) -> Option<Vector3> {
+    candidates
+        .find(|v| verified_escape(setup, v, share, dt).is_some())
+        .copied()
+}
+
+/// The stopping half of [`verified_escape`]: the drive time of the backup that stops short of
+/// the structure ending the straight escape at `v`, if that backup verifies.
+fn stops_short(setup: &CheckSetup<'_>, v: &Vector3, share: Real, dt: Real) -> Option<Real> {
+    if share <= 0.0 || v.norm() < 1e-9 {
+        return None;
+    }
+    // The stop is placed outside the barrier's margin band of the structure, so that the robot
+    // is left standing with `h >= 0` (the escapes may pass through that band, not stay in it).
+    let walls = CheckSetup {
+        static_margin: setup.margin,
+        ..*setup
+    }
+    .check_structures(v);
+    if walls.verified {
+        // Something that moves ends it: stopping does not help against that.
+        return None;
+    }
+    let stop = (walls.survival - setup.t0) * share;
+    (stop >= dt && setup.check_stopping(v, stop, setup.horizon).verified).then_some(stop)
+}
+
 /// What the backup command cancels of the disturbance (`d_hat`, the observer's estimate, for
 /// the variants with the disturbance term) and the bound `e_d` on what it cannot (the
 /// observer's error bound at `elapsed - dt`, else `omega0`).
@@ -907,9 +964,9 @@ fn fill_eps_v(p: &FilterParams, obstacles: &[Obstacle], out: &mut Vec<Real>) {
     );
 }
 
-/// The check of the escapes from now (the gatekeeper's herding search and step 4): from the
-/// capsules `now` at `t0 = 0` over `backup_horizon`, keeping `backup_margin` beyond the filter's
-/// margin from moving obstacles (none beyond it from structures, whose margin band an escape
+/// The check of the escapes from now (the gatekeeper's herding search and step 4): from
+/// the capsules `now` at `t0 = 0` over `backup_horizon`, keeping `backup_margin` beyond the
+/// filter's margin from moving obstacles (none beyond it from structures, whose margin band an escape
 /// may use: [`CheckSetup::static_margin`]).
 fn search_from_now<'a>(
     p: &FilterParams,
@@ -976,8 +1033,7 @@ const STOP_BEFORE_COSINE: Real = 1.0;
 /// first, when `reference` is zero). `velocity` maps a unit direction to its escape velocity.
 ///
 /// Everything after the committed escape is the full set, standing still included when it is
-/// the committed one: the search from now skips the committed slot (the gatekeeper's step 4),
-/// and a committed stop that was not also in its own place was never tried there again. A robot
+/// the committed one: the search from now skips the committed slot (the gatekeeper's step 4), and a committed stop that was not also in its own place was never tried there again. A robot
 /// waiting for traffic then lost its verified wait as soon as the QP's answer failed, and was
 /// left to the unverified ranking (`gen-easy-mixed-1324` and `gen-hard-mixed-1744` collided so).
 fn order_candidates(
@@ -1144,6 +1200,56 @@ fn push_row(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::backup::CapsuleSnapshot;
+
+    #[test]
+    fn an_escape_toward_a_pillar_verifies_by_stopping_short_unless_told_not_to() {
+        // A robot capsule (radius 0.2) and a pillar whose face is 0.8 m ahead: over 1 s the
+        // straight escape at 1 m/s runs into it, the one that stops at 0.9 of that time not.
+        let caps = [CapsuleSnapshot::new(
+            Point3::new(0.0, 0.0, 0.1),
+            Point3::new(0.0, 0.0, 1.0),
+            0.2,
+            0.0,
+        )];
+        let pillar = Obstacle::cuboid(
+            Point3::new(0.85, 0.0, 0.6),
+            crate::math::Matrix3::identity(),
+            Vector3::new(0.05, 0.05, 0.6),
+            crate::obstacle::CuboidModel::Exact,
+            Vector3::zeros(),
+        )
+        .unwrap();
+        let obs = [pillar];
+        let eps = [0.0];
+        let p = FilterParams::default();
+        let s = search_from_now(&p, &caps, &obs, &eps, None);
+        let ahead = Vector3::new(1.0, 0.0, 0.0);
+        let dt = 0.02;
+        let stop = verified_escape(&s, &ahead, 0.9, dt).expect("stops short");
+        assert!(stop > dt && stop < 0.6, "{stop}");
+        // It stands outside the barrier's margin band: h >= 0 from the pillar once stopped.
+        assert!(0.8 - 0.2 - stop >= p.margin, "{stop}");
+        assert_eq!(verified_escape(&s, &ahead, 0.0, dt), None);
+        // Sideways: straight, no stop; standing still never needs one.
+        let side = Vector3::new(0.0, 1.0, 0.0);
+        assert_eq!(verified_escape(&s, &side, 0.9, dt), Some(Real::INFINITY));
+        assert_eq!(
+            verified_escape(&s, &Vector3::zeros(), 0.9, dt),
+            Some(Real::INFINITY)
+        );
+        // Touching the pillar already: no drive of one control period fits.
+        let close = [Obstacle::cuboid(
+            Point3::new(0.26, 0.0, 0.6),
+            crate::math::Matrix3::identity(),
+            Vector3::new(0.05, 0.05, 0.6),
+            crate::obstacle::CuboidModel::Exact,
+            Vector3::zeros(),
+        )
+        .unwrap()];
+        let near = search_from_now(&p, &caps, &close, &eps, None);
+        assert_eq!(verified_escape(&near, &ahead, 0.9, dt), None);
+    }
 
     #[test]
     fn every_backup_use_has_its_own_name() {

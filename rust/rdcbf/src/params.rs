@@ -198,6 +198,10 @@ pub struct FilterParams {
     /// `[0, 1]` (module [`crate::backup`], `CheckSetup::turn`): 0 predicts constant velocities,
     /// 1 any direction at the measured speed plus `eps_v`.
     pub backup_turn: Real,
+    /// Stopping short of structures, in `[0, 1)`: a straight escape that a structure (or the
+    /// workspace's edge) ends after `t` seconds also counts as the backup that drives for
+    /// `backup_stop_share t` and then stands still, if that one verifies. 0 turns it off.
+    pub backup_stop_share: Real,
 }
 
 impl Default for FilterParams {
@@ -228,6 +232,7 @@ impl Default for FilterParams {
             backup_margin: 0.005,
             backup_buffer: 0.02,
             backup_turn: 0.25,
+            backup_stop_share: 0.0,
         }
     }
 }
@@ -324,6 +329,12 @@ impl FilterParams {
                 reason: format!("must be in [0, 1], got {}", self.backup_turn),
             });
         }
+        if !(0.0..1.0).contains(&self.backup_stop_share) {
+            return Err(RdcbfError::InvalidArgument {
+                name: "backup_stop_share",
+                reason: format!("must be in [0, 1), got {}", self.backup_stop_share),
+            });
+        }
         if !self.variant.disturbance_term() {
             return Ok(());
         }
@@ -387,7 +398,8 @@ macro_rules! real_fields {
             backup_horizon,
             backup_margin,
             backup_buffer,
-            backup_turn
+            backup_turn,
+            backup_stop_share
         )
     };
 }

@@ -13,7 +13,7 @@ use rdcbf::params::{Feasibility, FilterParams, Variant};
 use rdcbf::RdcbfError;
 
 /// Every parameter name `FilterParams::validate` may report.
-const PARAMETER_NAMES: [&str; 20] = [
+const PARAMETER_NAMES: [&str; 21] = [
     "gamma",
     "alpha",
     "beta",
@@ -34,6 +34,7 @@ const PARAMETER_NAMES: [&str; 20] = [
     "backup_margin",
     "backup_buffer",
     "backup_turn",
+    "backup_stop_share",
 ];
 
 /// Mostly ordinary magnitudes in `[-scale, scale]`, sometimes zero, tiny or large.
@@ -203,7 +204,7 @@ fn any_params() -> impl Strategy<Value = FilterParams> {
     };
     (
         prop::sample::select(Variant::ALL.to_vec()),
-        prop::collection::vec(value(), 20),
+        prop::collection::vec(value(), 21),
         (any::<bool>(), any::<bool>(), any::<bool>()),
         prop::sample::select(Feasibility::ALL.to_vec()),
     )
@@ -214,6 +215,7 @@ fn any_params() -> impl Strategy<Value = FilterParams> {
             backup_margin: v[17],
             backup_buffer: v[18],
             backup_turn: v[19],
+            backup_stop_share: v[20],
             gamma: v[0],
             alpha: v[1],
             beta: v[2],
