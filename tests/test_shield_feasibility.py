@@ -53,6 +53,34 @@ def test_backup_stop_share_is_off_by_default_and_below_one(env):
             make_filter(env.robot_description, make_params("rdcbf", {"backup_stop_share": bad}))
 
 
+def test_explain_escapes_reports_the_drive_time_of_an_escape_that_stops_short(env):
+    """A pillar ahead of the base, nearer than the horizon's run: the escape toward it fails
+    straight; with ``backup_stop_share`` the explanation gives the time it drives before it
+    stands (short of the pillar), and without it none."""
+    q, _ = env.robot_state()
+    u_nom = np.zeros(8)
+    u_nom[0] = 1.0
+    pillar = _rdcbf.Obstacle.cuboid(
+        [q[0] + 0.9, q[1], 0.6], np.eye(3), [0.05, 0.05, 0.6], exact=True
+    )
+    for share in (0.0, 0.9):
+        filt = make_filter(
+            env.robot_description, make_params("rdcbf", {"backup_stop_share": share})
+        )
+        escapes = filt.explain_escapes(q, u_nom, 0.02, [pillar])
+        assert all(e.keys() >= {"velocity", "verified", "blocker", "stop"} for e in escapes)
+        ahead = [e for e in escapes if e["velocity"][0] > 0.9 and abs(e["velocity"][1]) < 1e-9]
+        assert ahead and not any(e["verified"] for e in ahead)
+        stops = [e["stop"] for e in ahead]
+        if share == 0.0:
+            assert stops == [None] * len(ahead)
+        else:
+            # driving on reaches the pillar within the horizon; the stop comes before it
+            assert all(s is not None and 0.02 <= s < e["survival"] for s, e in zip(stops, ahead))
+        # an escape verified straight never reports a stop
+        assert all(e["stop"] is None for e in escapes if e["verified"])
+
+
 def test_far_obstacles_leave_both_filters_alike(env):
     default, paper = _filters(env)
     q, qdot = env.robot_state()

@@ -920,13 +920,10 @@ fn stops_short(setup: &CheckSetup<'_>, v: &Vector3, share: Real, dt: Real) -> Op
     if share <= 0.0 || v.norm() < 1e-9 {
         return None;
     }
-    // The stop is placed outside the barrier's margin band of the structure, so that the robot
-    // is left standing with `h >= 0` (the escapes may pass through that band, not stay in it).
-    let walls = CheckSetup {
-        static_margin: setup.margin,
-        ..*setup
-    }
-    .check_structures(v);
+    // The stop is placed by the escapes' own clearance from structures, which may use the
+    // barrier's margin band (`CheckSetup::static_margin`): placed outside that band instead,
+    // scenario B collided in 2 of 200 episodes (docs/architecture.md).
+    let walls = setup.check_structures(v);
     if walls.verified {
         // Something that moves ends it: stopping does not help against that.
         return None;
@@ -1228,8 +1225,8 @@ mod tests {
         let dt = 0.02;
         let stop = verified_escape(&s, &ahead, 0.9, dt).expect("stops short");
         assert!(stop > dt && stop < 0.6, "{stop}");
-        // It stands outside the barrier's margin band: h >= 0 from the pillar once stopped.
-        assert!(0.8 - 0.2 - stop >= p.margin, "{stop}");
+        // It stands short of the pillar by more than the check's tolerance.
+        assert!(0.8 - 0.2 - stop > p.backup_margin, "{stop}");
         assert_eq!(verified_escape(&s, &ahead, 0.0, dt), None);
         // Sideways: straight, no stop; standing still never needs one.
         let side = Vector3::new(0.0, 1.0, 0.0);
