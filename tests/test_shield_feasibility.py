@@ -76,7 +76,10 @@ def test_explain_escapes_reports_the_drive_time_of_an_escape_that_stops_short(en
             assert stops == [None] * len(ahead)
         else:
             # driving on reaches the pillar within the horizon; the stop comes before it
-            assert all(s is not None and 0.02 <= s < e["survival"] for s, e in zip(stops, ahead))
+            assert all(
+                s is not None and 0.02 <= s < e["survival"]
+                for s, e in zip(stops, ahead, strict=True)
+            )
         # an escape verified straight never reports a stop
         assert all(e["stop"] is None for e in escapes if e["verified"])
 
@@ -263,8 +266,9 @@ def test_the_cautious_configuration_keeps_the_base_out_of_a_gap_between_two_stre
     """``gen-easy-crossing-9705`` (held out): four crossers in two streams. Checked over the
     default 0.6 s, the base stops between the streams while that verifies, the gap closes
     within the next 0.6 s and MuJoCo reports contact. Checked over 1 s, with escapes that may
-    stop short of structures (README, "A longer look-ahead and stopping short of structures"),
-    the answer that leads into the gap is refused while a way round is open."""
+    stop short of structures (the cautious configuration: README, "A sixth range, seeds
+    12000-15999, and the cautious configuration"), the answer that leads into the gap is
+    refused while a way round is open."""
 
     def run(label: str) -> dict:
         task = sb.EpisodeTask(0, "easy", 9705, sb.parse_variant(label))

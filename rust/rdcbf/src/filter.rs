@@ -661,7 +661,7 @@ impl Filter {
                 let stop = if verdict.verified {
                     None
                 } else {
-                    verified_escape(&setup, v, p.backup_stop_share, dt)
+                    stops_short(&setup, v, p.backup_stop_share, dt)
                 };
                 EscapeVerdict {
                     velocity: *v,
