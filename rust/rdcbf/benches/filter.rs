@@ -12,7 +12,9 @@
 //! - `clarabel`: `ClarabelQp::solve` on the same QPs;
 //! - `step`: `Filter::step` (observer, constraints, QP, backup check, report) with the default
 //!   parameters (the feasibility-preserving shield, `feasibility = backup`);
-//! - `step_paper`: the same with the paper's filter (`feasibility = none`), in the same run.
+//! - `step_paper`: the same with the paper's filter (`feasibility = none`), in the same run;
+//! - `step_cautious`: the same with the cautious configuration (`backup_horizon = 1.0`,
+//!   `backup_stop_share = 0.9`).
 //!
 //! Groups: `scenario_a`, `scenario_b` (default activation distance 0.5 m) and
 //! `scenario_b_wide` (the same run with pairs activated up to 2 m: about 150 rows, the size of
@@ -172,7 +174,18 @@ fn bench_scenario<M: Measurement>(c: &mut Criterion<M>, rec: &Recording) {
         feasibility: Feasibility::None,
         ..rec.params
     };
-    for (name, params) in [("step", rec.params), ("step_paper", paper)] {
+    // The cautious configuration (README): a 1 s look-ahead, escapes that may stop short of
+    // structures.
+    let cautious = FilterParams {
+        backup_horizon: 1.0,
+        backup_stop_share: 0.9,
+        ..rec.params
+    };
+    for (name, params) in [
+        ("step", rec.params),
+        ("step_paper", paper),
+        ("step_cautious", cautious),
+    ] {
         let mut stepper = filter(rec.limits, params);
         group.bench_function(name, |b| {
             b.iter(|| {
