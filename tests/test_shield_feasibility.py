@@ -269,13 +269,10 @@ def test_the_cautious_configuration_keeps_the_base_out_of_a_gap_between_two_stre
     stop short of structures (the cautious configuration: README, "A sixth range, seeds
     12000-15999, and the cautious configuration"), the answer that leads into the gap is
     refused while a way round is open."""
-
-    def run(label: str) -> dict:
-        task = sb.EpisodeTask(0, "easy", 9705, sb.parse_variant(label))
-        record, _ = sb.run_scenario(task, sb.scenario_of(task))
-        return record
-
-    default = run("rdcbf")
-    cautious = run("rdcbf:backup_horizon=1.0,backup_stop_share=0.9")
+    default, cautious = (
+        sb.run_task(sb.EpisodeTask(0, "easy", 9705, sb.parse_variant(label)))
+        for label in ("rdcbf", "rdcbf:backup_horizon=1.0,backup_stop_share=0.9")
+    )
+    assert not default.get("error") and not cautious.get("error")
     assert default["collided"] and default["unverified_steps"] > 0
     assert not cautious["collided"] and cautious["success"]

@@ -1209,15 +1209,18 @@ mod tests {
             0.2,
             0.0,
         )];
-        let pillar = Obstacle::cuboid(
-            Point3::new(0.85, 0.0, 0.6),
-            crate::math::Matrix3::identity(),
-            Vector3::new(0.05, 0.05, 0.6),
-            crate::obstacle::CuboidModel::Exact,
-            Vector3::zeros(),
-        )
-        .unwrap();
-        let obs = [pillar];
+        // A pillar 10 cm square centred `x` ahead of the robot's axis.
+        let pillar = |x: Real| {
+            Obstacle::cuboid(
+                Point3::new(x, 0.0, 0.6),
+                crate::math::Matrix3::identity(),
+                Vector3::new(0.05, 0.05, 0.6),
+                crate::obstacle::CuboidModel::Exact,
+                Vector3::zeros(),
+            )
+            .unwrap()
+        };
+        let obs = [pillar(0.85)];
         let eps = [0.0];
         let p = FilterParams::default();
         let s = search_from_now(&p, &caps, &obs, &eps, None);
@@ -1236,14 +1239,7 @@ mod tests {
             Some(Real::INFINITY)
         );
         // Touching the pillar already: no drive of one control period fits.
-        let close = [Obstacle::cuboid(
-            Point3::new(0.26, 0.0, 0.6),
-            crate::math::Matrix3::identity(),
-            Vector3::new(0.05, 0.05, 0.6),
-            crate::obstacle::CuboidModel::Exact,
-            Vector3::zeros(),
-        )
-        .unwrap()];
+        let close = [pillar(0.26)];
         let near = search_from_now(&p, &caps, &close, &eps, None);
         assert_eq!(verified_escape(&near, &ahead, 0.9, dt), None);
     }
