@@ -91,6 +91,7 @@ class FilterParams:
     backup_buffer: float
     backup_turn: float
     backup_stop_share: float
+    backup_band_share: float
     feasibility: str
     self_collision: bool
     floor: bool

@@ -18,6 +18,8 @@ from training.tally import UNVERIFIED_BACKUPS
 
 STATUSES = {"solved", "fallback", "relaxed", "braking", "backup"}
 BACKUP_USES = set(_rdcbf.BACKUP_USES)
+#: The default until 2026-12-17 (README, "The default of 2026-12-17").
+SHORT = "rdcbf:backup_horizon=0.6,backup_stop_share=0,backup_band_share=1"
 
 
 def _filters(env, **params):
@@ -45,12 +47,19 @@ def test_backup_turn_is_a_share_of_the_measured_speed(env):
             make_filter(env.robot_description, make_params("rdcbf", {"backup_turn": bad}))
 
 
-def test_backup_stop_share_is_off_by_default_and_below_one(env):
-    assert _rdcbf.FilterParams().backup_stop_share == 0.0
-    make_filter(env.robot_description, make_params("rdcbf", {"backup_stop_share": 0.9}))
+def test_backup_stop_share_and_band_share_defaults_and_domains(env):
+    """Stopping short of structures is on by default (0.9) and stays below 1; the escapes keep
+    the whole margin from structures by default (band share 0), and the share is in [0, 1]."""
+    defaults = _rdcbf.FilterParams()
+    assert defaults.backup_stop_share == 0.9 and defaults.backup_band_share == 0.0
+    make_filter(env.robot_description, make_params("rdcbf", {"backup_stop_share": 0.0}))
+    make_filter(env.robot_description, make_params("rdcbf", {"backup_band_share": 1.0}))
     for bad in (-0.1, 1.0, float("nan")):
         with pytest.raises(safe_env.InvalidInputError, match=r"backup_stop_share.*\[0, 1\)"):
             make_filter(env.robot_description, make_params("rdcbf", {"backup_stop_share": bad}))
+    for bad in (-0.1, 1.5, float("nan")):
+        with pytest.raises(safe_env.InvalidInputError, match=r"backup_band_share.*\[0, 1\]"):
+            make_filter(env.robot_description, make_params("rdcbf", {"backup_band_share": bad}))
 
 
 def test_explain_escapes_reports_the_drive_time_of_an_escape_that_stops_short(env):
@@ -60,8 +69,11 @@ def test_explain_escapes_reports_the_drive_time_of_an_escape_that_stops_short(en
     q, _ = env.robot_state()
     u_nom = np.zeros(8)
     u_nom[0] = 1.0
+    # Its face 0.9 m ahead of the base's centre, reached within the default 1 s. (Much nearer,
+    # the stop would come so early that standing for the rest of the horizon uses up the
+    # clearance left: the check lets even a structure move at eps_v_abs.)
     pillar = _rdcbf.Obstacle.cuboid(
-        [q[0] + 0.9, q[1], 0.6], np.eye(3), [0.05, 0.05, 0.6], exact=True
+        [q[0] + 1.4, q[1], 0.6], np.eye(3), [0.05, 0.05, 0.6], exact=True
     )
     for share in (0.0, 0.9):
         filt = make_filter(
@@ -215,8 +227,11 @@ def test_a_robot_waiting_for_traffic_keeps_its_verified_stop(tier, seed):
     committed, and lost that verified wait when the QP's answer stopped verifying, because the
     search from now skipped the committed slot, where alone standing still was listed. They
     collided for 17 and 77 steps then; the unit test `the_candidates_after_the_committed_one_are
-    _the_full_set` (filter.rs) checks the ordering itself."""
-    task = sb.EpisodeTask(0, tier, seed, sb.parse_variant("rdcbf"))
+    _the_full_set` (filter.rs) checks the ordering itself. Run in the 0.6 s configuration the
+    fix was made in: under today's default `gen-easy-mixed-1324` collides again for another
+    reason, a stop short of a table leg where two movers close in (README, "The default of
+    2026-12-17")."""
+    task = sb.EpisodeTask(0, tier, seed, sb.parse_variant(SHORT))
     record = sb.run_task(task)
     assert not record.get("error"), record.get("error")
     assert record["collision_steps"] == 0 and not record["collided"], record
@@ -262,17 +277,15 @@ def test_explain_escapes_names_what_closed_every_way_out_and_changes_nothing():
     assert seen_unverified > 0
 
 
-def test_the_cautious_configuration_keeps_the_base_out_of_a_gap_between_two_streams():
-    """``gen-easy-crossing-9705`` (held out): four crossers in two streams. Checked over the
-    default 0.6 s, the base stops between the streams while that verifies, the gap closes
-    within the next 0.6 s and MuJoCo reports contact. Checked over 1 s, with escapes that may
-    stop short of structures (the cautious configuration: README, "A sixth range, seeds
-    12000-15999, and the cautious configuration"), the answer that leads into the gap is
-    refused while a way round is open."""
-    default, cautious = (
+def test_the_default_keeps_the_base_out_of_a_gap_between_two_streams():
+    """``gen-easy-crossing-9705`` (held out): four crossers in two streams. Checked over 0.6 s
+    (the default until 2026-12-17), the base stops between the streams while that verifies, the
+    gap closes within the next 0.6 s and MuJoCo reports contact. Checked over the default's 1 s,
+    the answer that leads into the gap is refused while a way round is open."""
+    short, default = (
         sb.run_task(sb.EpisodeTask(0, "easy", 9705, sb.parse_variant(label)))
-        for label in ("rdcbf", "rdcbf:backup_horizon=1.0,backup_stop_share=0.9")
+        for label in (SHORT, "rdcbf")
     )
-    assert not default.get("error") and not cautious.get("error")
-    assert default["collided"] and default["unverified_steps"] > 0
-    assert not cautious["collided"] and cautious["success"]
+    assert not short.get("error") and not default.get("error")
+    assert short["collided"] and short["unverified_steps"] > 0
+    assert not default["collided"] and default["success"]

@@ -13,8 +13,8 @@
 //! - `step`: `Filter::step` (observer, constraints, QP, backup check, report) with the default
 //!   parameters (the feasibility-preserving shield, `feasibility = backup`);
 //! - `step_paper`: the same with the paper's filter (`feasibility = none`), in the same run;
-//! - `step_cautious`: the same with the cautious configuration (`backup_horizon = 1.0`,
-//!   `backup_stop_share = 0.9`).
+//! - `step_short`: the same with the default of before 2026-12-17 (`backup_horizon = 0.6`,
+//!   `backup_stop_share = 0`, `backup_band_share = 1`), in the same run.
 //!
 //! Groups: `scenario_a`, `scenario_b` (default activation distance 0.5 m) and
 //! `scenario_b_wide` (the same run with pairs activated up to 2 m: about 150 rows, the size of
@@ -174,17 +174,18 @@ fn bench_scenario<M: Measurement>(c: &mut Criterion<M>, rec: &Recording) {
         feasibility: Feasibility::None,
         ..rec.params
     };
-    // The cautious configuration (README): a 1 s look-ahead, escapes that may stop short of
-    // structures.
-    let cautious = FilterParams {
-        backup_horizon: 1.0,
-        backup_stop_share: 0.9,
+    // The default of before 2026-12-17 (README): a 0.6 s look-ahead, straight escapes only,
+    // which may use the margin band of structures.
+    let short = FilterParams {
+        backup_horizon: 0.6,
+        backup_stop_share: 0.0,
+        backup_band_share: 1.0,
         ..rec.params
     };
     for (name, params) in [
         ("step", rec.params),
         ("step_paper", paper),
-        ("step_cautious", cautious),
+        ("step_short", short),
     ] {
         let mut stepper = filter(rec.limits, params);
         group.bench_function(name, |b| {

@@ -982,8 +982,9 @@ fn search_from_now<'a>(
         tolerance: p.backup_margin,
         moving_buffer: 0.0,
         static_buffer: 0.0,
-        // Structures: the escape may use the barrier's margin band (see `static_margin`).
-        static_margin: 0.0,
+        // Structures: the escape may use this share of the barrier's margin band (see
+        // `static_margin`).
+        static_margin: p.margin * (1.0 - p.backup_band_share),
         tube_gain: BACKUP_FEEDBACK_GAIN,
         turn: p.backup_turn,
         workspace,
@@ -1242,6 +1243,57 @@ mod tests {
         let close = [pillar(0.26)];
         let near = search_from_now(&p, &caps, &close, &eps, None);
         assert_eq!(verified_escape(&near, &ahead, 0.9, dt), None);
+    }
+
+    #[test]
+    fn escapes_keep_the_margin_from_structures_unless_given_the_band() {
+        // A capsule of radius 0.2 drives past a pillar 10 cm square whose face is 2 cm beside
+        // its path: inside the barrier's 3 cm margin, outside the check's 5 mm tolerance.
+        let caps = [CapsuleSnapshot::new(
+            Point3::new(0.0, 0.0, 0.1),
+            Point3::new(0.0, 0.0, 1.0),
+            0.2,
+            0.0,
+        )];
+        let pillar = |x: Real, y: Real| {
+            Obstacle::cuboid(
+                Point3::new(x, y, 0.6),
+                crate::math::Matrix3::identity(),
+                Vector3::new(0.05, 0.05, 0.6),
+                crate::obstacle::CuboidModel::Exact,
+                Vector3::zeros(),
+            )
+            .unwrap()
+        };
+        let eps = [0.0];
+        let beside = [pillar(0.5, 0.2 + 0.05 + 0.02)];
+        let ahead = Vector3::new(1.0, 0.0, 0.0);
+        let dt = 0.02;
+        let p = FilterParams::default();
+        assert_eq!(p.backup_band_share, 0.0);
+        let with_band = FilterParams {
+            backup_band_share: 1.0,
+            ..p
+        };
+        // The default keeps the whole margin: driving on past it does not verify; with the
+        // band it does.
+        let keep = search_from_now(&p, &caps, &beside, &eps, None);
+        assert!(!keep.verifies(&ahead));
+        let band = search_from_now(&with_band, &caps, &beside, &eps, None);
+        assert!(band.verifies(&ahead));
+        // Stopping short of a pillar ahead (face 0.6 m beyond the capsule): by default the stop
+        // leaves the margin and the tolerance; with the band only the tolerance.
+        let front = [pillar(0.85, 0.0)];
+        let gap = 0.8 - 0.2;
+        let keep = search_from_now(&p, &caps, &front, &eps, None);
+        let stop = verified_escape(&keep, &ahead, 0.9, dt).expect("stops short");
+        assert!(gap - stop > p.margin + p.backup_margin, "{stop}");
+        let band = search_from_now(&with_band, &caps, &front, &eps, None);
+        let stop_band = verified_escape(&band, &ahead, 0.9, dt).expect("stops short");
+        assert!(
+            stop_band > stop && gap - stop_band > p.backup_margin,
+            "{stop_band}"
+        );
     }
 
     #[test]

@@ -202,6 +202,11 @@ pub struct FilterParams {
     /// workspace's edge) ends after `t` seconds also counts as the backup that drives for
     /// `backup_stop_share t` and then stands still, if that one verifies. 0 turns it off.
     pub backup_stop_share: Real,
+    /// How much of the barrier's margin band around structures (obstacles measured static)
+    /// the escapes from now may use, in `[0, 1]`: the check keeps `(1 - backup_band_share)
+    /// margin` from them (`CheckSetup::static_margin`). 0 keeps the whole margin, as the QP's
+    /// rows do; 1 lets an escape pass a structure at the check's tolerance from it.
+    pub backup_band_share: Real,
 }
 
 impl Default for FilterParams {
@@ -228,11 +233,12 @@ impl Default for FilterParams {
             min_row_norm: 1e-12,
             intervention_tolerance: 1e-6,
             feasibility: Feasibility::Backup,
-            backup_horizon: 0.6,
+            backup_horizon: 1.0,
             backup_margin: 0.005,
             backup_buffer: 0.02,
             backup_turn: 0.25,
-            backup_stop_share: 0.0,
+            backup_stop_share: 0.9,
+            backup_band_share: 0.0,
         }
     }
 }
@@ -335,6 +341,12 @@ impl FilterParams {
                 reason: format!("must be in [0, 1), got {}", self.backup_stop_share),
             });
         }
+        if !(0.0..=1.0).contains(&self.backup_band_share) {
+            return Err(RdcbfError::InvalidArgument {
+                name: "backup_band_share",
+                reason: format!("must be in [0, 1], got {}", self.backup_band_share),
+            });
+        }
         if !self.variant.disturbance_term() {
             return Ok(());
         }
@@ -399,7 +411,8 @@ macro_rules! real_fields {
             backup_margin,
             backup_buffer,
             backup_turn,
-            backup_stop_share
+            backup_stop_share,
+            backup_band_share
         )
     };
 }

@@ -13,7 +13,7 @@ use rdcbf::params::{Feasibility, FilterParams, Variant};
 use rdcbf::RdcbfError;
 
 /// Every parameter name `FilterParams::validate` may report.
-const PARAMETER_NAMES: [&str; 21] = [
+const PARAMETER_NAMES: [&str; 22] = [
     "gamma",
     "alpha",
     "beta",
@@ -35,6 +35,7 @@ const PARAMETER_NAMES: [&str; 21] = [
     "backup_buffer",
     "backup_turn",
     "backup_stop_share",
+    "backup_band_share",
 ];
 
 /// Mostly ordinary magnitudes in `[-scale, scale]`, sometimes zero, tiny or large.
@@ -204,7 +205,7 @@ fn any_params() -> impl Strategy<Value = FilterParams> {
     };
     (
         prop::sample::select(Variant::ALL.to_vec()),
-        prop::collection::vec(value(), 21),
+        prop::collection::vec(value(), 22),
         (any::<bool>(), any::<bool>(), any::<bool>()),
         prop::sample::select(Feasibility::ALL.to_vec()),
     )
@@ -216,6 +217,7 @@ fn any_params() -> impl Strategy<Value = FilterParams> {
             backup_buffer: v[18],
             backup_turn: v[19],
             backup_stop_share: v[20],
+            backup_band_share: v[21],
             gamma: v[0],
             alpha: v[1],
             beta: v[2],
