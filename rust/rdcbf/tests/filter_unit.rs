@@ -15,7 +15,7 @@ use rdcbf::geometry::{
 use rdcbf::kinematics::{ur5e_on_holonomic_base, FkState, RobotModel};
 use rdcbf::math::{Jacobian, Point3, Real, Vector3, VectorN, NDOF};
 use rdcbf::obstacle::{CuboidModel, Obstacle, Shape};
-use rdcbf::params::{FilterParams, Variant};
+use rdcbf::params::{Feasibility, FilterParams, Variant};
 use rdcbf::qp::QpOutcome;
 
 // ---------------------------------------------------------------------------------------------
@@ -355,8 +355,14 @@ fn cbf_ignores_the_obstacle_velocity_and_dcbf_uses_it() {
         Obstacle::sphere(Point3::new(1.0, 0.0, 0.3), 0.1, Vector3::new(v, 0.0, 0.0))
             .expect("sphere")
     };
+    // The QP's rows alone: the gatekeeper checks its escapes against the measured motion
+    // whatever the variant (over the default 1 s the approaching ball makes it escape).
     let command = |variant: Variant, v: Real| {
-        let mut f = new_filter(undisturbed(variant), bounds());
+        let params = FilterParams {
+            feasibility: Feasibility::LeastViolation,
+            ..undisturbed(variant)
+        };
+        let mut f = new_filter(params, bounds());
         f.step(&q, &qdot, &u_nom, &[at(v)], DT).expect("step").0
     };
     assert_eq!(command(Variant::Cbf, -1.0), command(Variant::Cbf, 0.0));
