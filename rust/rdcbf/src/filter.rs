@@ -1005,7 +1005,7 @@ fn qp_settings(params: &FilterParams) -> QpSettings {
 }
 
 /// Times at which [`CheckSetup::penetration`] measures an escape that fails at once (every
-/// 0.05 s over the default 0.6 s horizon).
+/// 0.083 s over the default 1 s horizon; chosen as every 0.05 s over the 0.6 s it was then).
 const PENETRATION_SAMPLES: usize = 13;
 
 /// The base speed (m/s) above which a QP answer against the nominal counts as a retreat.
