@@ -920,9 +920,10 @@ fn stops_short(setup: &CheckSetup<'_>, v: &Vector3, share: Real, dt: Real) -> Op
     if share <= 0.0 || v.norm() < 1e-9 {
         return None;
     }
-    // The stop is placed by the escapes' own clearance from structures, which may use the
-    // barrier's margin band (`CheckSetup::static_margin`): placed outside that band instead,
-    // scenario B collided in 2 of 200 episodes (docs/architecture.md).
+    // The stop is placed by the escapes' own clearance from structures
+    // (`CheckSetup::static_margin`): outside the barrier's margin band by default, inside it
+    // with `backup_band_share` 1. (Outside the band while the straight escapes used it,
+    // scenario B collided in 2 of 200 episodes: docs/architecture.md.)
     let walls = setup.check_structures(v);
     if walls.verified {
         // Something that moves ends it: stopping does not help against that.
