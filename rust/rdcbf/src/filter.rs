@@ -1201,28 +1201,34 @@ mod tests {
     use super::*;
     use crate::backup::CapsuleSnapshot;
 
-    #[test]
-    fn an_escape_toward_a_pillar_verifies_by_stopping_short_unless_told_not_to() {
-        // A robot capsule (radius 0.2) and a pillar whose face is 0.8 m ahead: over 1 s the
-        // straight escape at 1 m/s runs into it, the one that stops at 0.9 of that time not.
-        let caps = [CapsuleSnapshot::new(
+    /// A robot capsule of radius 0.2 standing upright on the origin.
+    fn upright_capsule() -> CapsuleSnapshot {
+        CapsuleSnapshot::new(
             Point3::new(0.0, 0.0, 0.1),
             Point3::new(0.0, 0.0, 1.0),
             0.2,
             0.0,
-        )];
-        // A pillar 10 cm square centred `x` ahead of the robot's axis.
-        let pillar = |x: Real| {
-            Obstacle::cuboid(
-                Point3::new(x, 0.0, 0.6),
-                crate::math::Matrix3::identity(),
-                Vector3::new(0.05, 0.05, 0.6),
-                crate::obstacle::CuboidModel::Exact,
-                Vector3::zeros(),
-            )
-            .unwrap()
-        };
-        let obs = [pillar(0.85)];
+        )
+    }
+
+    /// A static pillar 10 cm square and 1.2 m tall centred at `(x, y)`.
+    fn pillar(x: Real, y: Real) -> Obstacle {
+        Obstacle::cuboid(
+            Point3::new(x, y, 0.6),
+            crate::math::Matrix3::identity(),
+            Vector3::new(0.05, 0.05, 0.6),
+            crate::obstacle::CuboidModel::Exact,
+            Vector3::zeros(),
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn an_escape_toward_a_pillar_verifies_by_stopping_short_unless_told_not_to() {
+        // A robot capsule (radius 0.2) and a pillar whose face is 0.8 m ahead: over 1 s the
+        // straight escape at 1 m/s runs into it, the one that stops at 0.9 of that time not.
+        let caps = [upright_capsule()];
+        let obs = [pillar(0.85, 0.0)];
         let eps = [0.0];
         let p = FilterParams::default();
         let s = search_from_now(&p, &caps, &obs, &eps, None);
@@ -1241,7 +1247,7 @@ mod tests {
             Some(Real::INFINITY)
         );
         // Touching the pillar already: no drive of one control period fits.
-        let close = [pillar(0.26)];
+        let close = [pillar(0.26, 0.0)];
         let near = search_from_now(&p, &caps, &close, &eps, None);
         assert_eq!(verified_escape(&near, &ahead, 0.9, dt), None);
     }
@@ -1250,22 +1256,7 @@ mod tests {
     fn escapes_keep_the_margin_from_structures_unless_given_the_band() {
         // A capsule of radius 0.2 drives past a pillar 10 cm square whose face is 2 cm beside
         // its path: inside the barrier's 3 cm margin, outside the check's 5 mm tolerance.
-        let caps = [CapsuleSnapshot::new(
-            Point3::new(0.0, 0.0, 0.1),
-            Point3::new(0.0, 0.0, 1.0),
-            0.2,
-            0.0,
-        )];
-        let pillar = |x: Real, y: Real| {
-            Obstacle::cuboid(
-                Point3::new(x, y, 0.6),
-                crate::math::Matrix3::identity(),
-                Vector3::new(0.05, 0.05, 0.6),
-                crate::obstacle::CuboidModel::Exact,
-                Vector3::zeros(),
-            )
-            .unwrap()
-        };
+        let caps = [upright_capsule()];
         let eps = [0.0];
         let beside = [pillar(0.5, 0.2 + 0.05 + 0.02)];
         let ahead = Vector3::new(1.0, 0.0, 0.0);
