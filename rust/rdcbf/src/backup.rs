@@ -145,12 +145,18 @@ impl CheckSetup<'_> {
         self.tube_at(drift, self.tube_shape(t))
     }
 
-    /// The part of [`tube`](Self::tube) that depends on `t` alone (an `exp_m1`): computed once
-    /// for the times every pair shares, [`tube_at`](Self::tube_at) then scales it per capsule
-    /// with the same result to the bit.
+    /// The part of [`tube`](Self::tube) that depends on `t` alone, `1 - exp(-K t)`: computed
+    /// once for the times every pair shares, [`tube_at`](Self::tube_at) then scales it per
+    /// capsule with the same result to the bit.
+    ///
+    /// `1 - exp` rather than `-exp_m1`: the two differ by at most about 1e-16 (the absolute
+    /// rounding of `exp` near 1, which `exp_m1` avoids only for the relative error of tiny
+    /// results), far below any clearance the check compares with, and glibc's `exp` takes about
+    /// a quarter of `exp_m1`'s time (4 against 15 ns here). The walk evaluates it at every
+    /// measured time, so it was a quarter of the default step in scenario A.
     fn tube_shape(&self, t: Real) -> Real {
         if self.tube_gain > 0.0 {
-            -(-self.tube_gain * t).exp_m1()
+            1.0 - (-self.tube_gain * t).exp()
         } else {
             t
         }
@@ -251,6 +257,7 @@ impl CheckSetup<'_> {
                     pr.eps_v,
                     rate,
                     end,
+                    (sphere_gap, growth0),
                 );
                 verdict.clearance = verdict.clearance.min(c_min);
                 if t_fail < verdict.survival {
@@ -353,6 +360,8 @@ impl CheckSetup<'_> {
 
     /// Conservative advancement of one pair from `t0` to `end`: `(t_fail, c_min)` with
     /// `t_fail = end` when the pair kept its clearance (`c_min` the smallest one measured).
+    /// `at_t0` is the bounding spheres' gap and the growth at `t0`, which the caller's cull has
+    /// just computed (the first measurement starts from them).
     #[allow(clippy::too_many_arguments)]
     fn walk(
         &self,
@@ -365,14 +374,22 @@ impl CheckSetup<'_> {
         eps_v: Real,
         rate: Real,
         end: Real,
+        at_t0: (Real, Real),
     ) -> (Real, Real) {
         let mut t = self.t0;
         let mut c_min = Real::INFINITY;
-        for _ in 0..MAX_ADVANCE_STEPS {
+        let (mut sphere, mut growth) = at_t0;
+        // The advance `c / rate` as a product (the loop is one chain of dependent operations,
+        // and a division is its longest link), rounded down by a few ulps so that it never
+        // exceeds the quotient.
+        let per_rate = (1.0 - 4.0 * Real::EPSILON) / rate;
+        for k in 0..MAX_ADVANCE_STEPS {
             let offset = velocity * t - v_b * (t - self.t0).min(stop);
-            // The bounding spheres first: a lower bound on the clearance, cheap.
-            let sphere = (cap.centre - centre - offset).norm() - cap.reach - bound;
-            let growth = eps_v * t + self.tube(cap.drift, t);
+            if k > 0 {
+                // The bounding spheres first: a lower bound on the clearance, cheap.
+                sphere = (cap.centre - centre - offset).norm() - cap.reach - bound;
+                growth = eps_v * t + self.tube(cap.drift, t);
+            }
             let mut c = sphere - growth;
             if c < tolerance {
                 let res = obs.closest_to_segment(&cap.a0, &cap.a1, &offset);
@@ -385,7 +402,7 @@ impl CheckSetup<'_> {
             if rate <= 0.0 {
                 return (end, c_min);
             }
-            t += c / rate;
+            t += c * per_rate;
             if t >= end {
                 return (end, c_min);
             }
