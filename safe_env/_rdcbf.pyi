@@ -92,6 +92,7 @@ class FilterParams:
     backup_turn: float
     backup_stop_share: float
     backup_band_share: float
+    backup_accel_scale: float
     feasibility: str
     self_collision: bool
     floor: bool
@@ -117,6 +118,7 @@ class Obstacle:
         radius: float,
         velocity: Sequence[float] = ...,
         safe_distance: float = 0.0,
+        accel_bound: float = 0.0,
     ) -> Obstacle: ...
     @staticmethod
     def capsule(
@@ -125,6 +127,7 @@ class Obstacle:
         radius: float,
         velocity: Sequence[float] = ...,
         safe_distance: float = 0.0,
+        accel_bound: float = 0.0,
     ) -> Obstacle: ...
     @staticmethod
     def cuboid(
@@ -134,6 +137,7 @@ class Obstacle:
         velocity: Sequence[float] = ...,
         exact: bool = False,
         safe_distance: float = 0.0,
+        accel_bound: float = 0.0,
     ) -> Obstacle: ...
     @staticmethod
     def plate(
@@ -142,6 +146,7 @@ class Obstacle:
         half_sizes: Sequence[float],
         velocity: Sequence[float] = ...,
         safe_distance: float = 0.0,
+        accel_bound: float = 0.0,
     ) -> Obstacle: ...
     @property
     def kind(self) -> str: ...
@@ -149,6 +154,8 @@ class Obstacle:
     def velocity(self) -> list[float]: ...
     @property
     def safe_distance(self) -> float: ...
+    @property
+    def accel_bound(self) -> float: ...
     @property
     def radius(self) -> float: ...
     @property

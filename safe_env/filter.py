@@ -130,26 +130,39 @@ def make_filter(
     )
 
 
-def obstacle_from_state(state: ObstacleState, exact_cuboids: bool = False) -> _rdcbf.Obstacle:
-    """The filter's obstacle for one measured obstacle state (measured velocity)."""
+def obstacle_from_state(
+    state: ObstacleState, exact_cuboids: bool = False, accel_bound: float = 0.0
+) -> _rdcbf.Obstacle:
+    """The filter's obstacle for one measured obstacle state (measured velocity), with the
+    bound on its acceleration the backup check assumes (m/s², 0: it keeps its velocity)."""
     v = [float(x) for x in state.velocity]
     c = [float(x) for x in state.position]
+    a_max = float(accel_bound)
     if state.type == "sphere":
-        return _rdcbf.Obstacle.sphere(c, state.radius, v)
+        return _rdcbf.Obstacle.sphere(c, state.radius, v, accel_bound=a_max)
     if state.type == "capsule":
         axis = np.asarray(state.rotation)[:, 2] * state.half_height
         a = (np.asarray(state.position) - axis).tolist()
         b = (np.asarray(state.position) + axis).tolist()
-        return _rdcbf.Obstacle.capsule(a, b, state.radius, v)
+        return _rdcbf.Obstacle.capsule(a, b, state.radius, v, accel_bound=a_max)
     if state.type == "box":
-        return _rdcbf.Obstacle.cuboid(
-            c, np.asarray(state.rotation), [float(x) for x in state.size], v, exact=exact_cuboids
-        )
+        size = [float(x) for x in state.size]
+        rotation = np.asarray(state.rotation)
+        return _rdcbf.Obstacle.cuboid(c, rotation, size, v, exact=exact_cuboids, accel_bound=a_max)
     raise InvalidInputError(f"obstacle {state.name!r} has unknown type {state.type!r}")
 
 
 def obstacles_from_states(
-    states: Iterable[ObstacleState], exact_cuboids: bool = False
+    states: Iterable[ObstacleState],
+    exact_cuboids: bool = False,
+    accel_bounds: Iterable[float] | None = None,
 ) -> list[_rdcbf.Obstacle]:
-    """:func:`obstacle_from_state` for each state."""
-    return [obstacle_from_state(s, exact_cuboids) for s in states]
+    """:func:`obstacle_from_state` for each state, with ``accel_bounds`` (one per state, in
+    order; none: 0 for every one)."""
+    states = list(states)
+    bounds = [0.0] * len(states) if accel_bounds is None else [float(a) for a in accel_bounds]
+    if len(bounds) != len(states):
+        raise InvalidInputError(
+            f"accel_bounds has {len(bounds)} values for {len(states)} obstacle states"
+        )
+    return [obstacle_from_state(s, exact_cuboids, a) for s, a in zip(states, bounds, strict=True)]

@@ -142,6 +142,17 @@ class Motion:
     period: float
     phase: float
 
+    def acceleration_bound(self, obstacle_speed: float = 1.0) -> float:
+        """The largest acceleration (m/s²) of this motion at the speed scale
+        ``obstacle_speed``: ``|A| (2 pi s / T)²`` for an oscillation, 0 for standing still and
+        for a constant velocity. A waypoint path turns at its corners instantly, which no finite
+        bound describes: 0 here, and the backup check's turn model (``backup_turn``) stands in
+        for it. What the shield is told of each obstacle (docs/architecture.md §6)."""
+        if self.kind != "oscillate":
+            return 0.0
+        omega = 2.0 * math.pi * float(obstacle_speed) / float(self.period)
+        return float(np.linalg.norm(self.amplitude)) * omega * omega
+
 
 @dataclass(frozen=True)
 class Obstacle:

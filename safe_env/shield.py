@@ -244,6 +244,9 @@ class Shield:
         self.params = make_params(shield, self._params_for(env.scenario))
         self.filter = make_filter(env.robot_description, self.params, workspace)
         self.stats = ShieldStats()
+        # Per obstacle of the scenario, the acceleration bound (m/s²) the backup check is told
+        # (`Motion.acceleration_bound`), set by `sync`.
+        self.accel_bounds: list[float] = []
 
     def _params_for(self, scenario: Scenario) -> dict[str, Any]:
         """The scenario's uncertainty bounds, overridden by the caller's ``shield_params``."""
@@ -262,8 +265,14 @@ class Shield:
                 self.filter = make_filter(env.robot_description, params, self.workspace)
         self.filter.reset()
         # Shapes are set once per episode; every step only moves them (update_obstacles).
+        # What the shield is told of how fast each obstacle may change its velocity (an
+        # oscillation's |A| omega²; 0 for constant velocities and structures), never its path.
+        scenario = env.scenario
+        self.accel_bounds = [
+            o.motion.acceleration_bound(scenario.obstacle_speed) for o in scenario.obstacles
+        ]
         self.filter.set_obstacles(
-            obstacles_from_states(env.measured_obstacles(), self.exact_cuboids)
+            obstacles_from_states(env.measured_obstacles(), self.exact_cuboids, self.accel_bounds)
         )
 
     def filter_velocity(

@@ -30,7 +30,8 @@ fn matrix3(name: &str, m: &PyArrayLike2<'_, f64, AllowTypeChange>) -> PyResult<M
 
 /// An obstacle for the filter: a sphere, a capsule (also used for cylinders), a cuboid
 /// (measured exactly or through the paper's bounding box) or a flat plate, with its measured
-/// velocity and an extra safe distance. Build with the static constructors.
+/// velocity, an extra safe distance and the bound on its acceleration that the backup check
+/// assumes. Build with the static constructors.
 #[pyclass(module = "safe_env._rdcbf", name = "Obstacle", frozen, from_py_object)]
 #[derive(Clone)]
 pub struct PyObstacle {
@@ -41,12 +42,13 @@ pub struct PyObstacle {
 impl PyObstacle {
     /// A sphere.
     #[staticmethod]
-    #[pyo3(signature = (center, radius, velocity = [0.0; 3], safe_distance = 0.0))]
+    #[pyo3(signature = (center, radius, velocity = [0.0; 3], safe_distance = 0.0, accel_bound = 0.0))]
     fn sphere(
         center: [f64; 3],
         radius: f64,
         velocity: [f64; 3],
         safe_distance: f64,
+        accel_bound: f64,
     ) -> PyResult<Self> {
         let o = Obstacle::sphere(
             Point3::from(finite3("center", center)?),
@@ -54,19 +56,21 @@ impl PyObstacle {
             Vector3::from(velocity),
         )
         .and_then(|o| o.with_safe_distance(safe_distance))
+        .and_then(|o| o.with_accel_bound(accel_bound))
         .map_err(to_py)?;
         Ok(Self { inner: o })
     }
 
     /// A capsule with axis `a`-`b` (a cylinder is handed over as the capsule containing it).
     #[staticmethod]
-    #[pyo3(signature = (a, b, radius, velocity = [0.0; 3], safe_distance = 0.0))]
+    #[pyo3(signature = (a, b, radius, velocity = [0.0; 3], safe_distance = 0.0, accel_bound = 0.0))]
     fn capsule(
         a: [f64; 3],
         b: [f64; 3],
         radius: f64,
         velocity: [f64; 3],
         safe_distance: f64,
+        accel_bound: f64,
     ) -> PyResult<Self> {
         let o = Obstacle::capsule(
             Point3::from(finite3("a", a)?),
@@ -75,6 +79,7 @@ impl PyObstacle {
             Vector3::from(velocity),
         )
         .and_then(|o| o.with_safe_distance(safe_distance))
+        .and_then(|o| o.with_accel_bound(accel_bound))
         .map_err(to_py)?;
         Ok(Self { inner: o })
     }
@@ -82,7 +87,7 @@ impl PyObstacle {
     /// A solid box: `world = center + rotation @ local`, `|local| <= half_extents`;
     /// `exact=False` measures through the paper's bounding box.
     #[staticmethod]
-    #[pyo3(signature = (center, rotation, half_extents, velocity = [0.0; 3], exact = false, safe_distance = 0.0))]
+    #[pyo3(signature = (center, rotation, half_extents, velocity = [0.0; 3], exact = false, safe_distance = 0.0, accel_bound = 0.0))]
     fn cuboid(
         center: [f64; 3],
         rotation: PyArrayLike2<'_, f64, AllowTypeChange>,
@@ -90,6 +95,7 @@ impl PyObstacle {
         velocity: [f64; 3],
         exact: bool,
         safe_distance: f64,
+        accel_bound: f64,
     ) -> PyResult<Self> {
         let model = if exact {
             CuboidModel::Exact
@@ -104,19 +110,21 @@ impl PyObstacle {
             Vector3::from(velocity),
         )
         .and_then(|o| o.with_safe_distance(safe_distance))
+        .and_then(|o| o.with_accel_bound(accel_bound))
         .map_err(to_py)?;
         Ok(Self { inner: o })
     }
 
     /// A flat plate: the rectangle `center + s axes[0] + t axes[1]`, `|s|, |t| <= half_sizes`.
     #[staticmethod]
-    #[pyo3(signature = (center, axes, half_sizes, velocity = [0.0; 3], safe_distance = 0.0))]
+    #[pyo3(signature = (center, axes, half_sizes, velocity = [0.0; 3], safe_distance = 0.0, accel_bound = 0.0))]
     fn plate(
         center: [f64; 3],
         axes: [[f64; 3]; 2],
         half_sizes: [f64; 2],
         velocity: [f64; 3],
         safe_distance: f64,
+        accel_bound: f64,
     ) -> PyResult<Self> {
         let o = Obstacle::plate(
             Point3::from(center),
@@ -125,6 +133,7 @@ impl PyObstacle {
             Vector3::from(velocity),
         )
         .and_then(|o| o.with_safe_distance(safe_distance))
+        .and_then(|o| o.with_accel_bound(accel_bound))
         .map_err(to_py)?;
         Ok(Self { inner: o })
     }
@@ -152,6 +161,13 @@ impl PyObstacle {
         self.inner.safe_distance
     }
 
+    /// The bound (m/s²) on how fast the obstacle's true velocity may change, which the backup
+    /// check assumes (0: it keeps its velocity, within the velocity error).
+    #[getter]
+    fn accel_bound(&self) -> f64 {
+        self.inner.accel_bound
+    }
+
     /// The radius added to the core distance (r_e for a bounding-box cuboid).
     #[getter]
     fn radius(&self) -> f64 {
@@ -173,6 +189,7 @@ impl PyObstacle {
         let cls = slf.get_type();
         let v: [f64; 3] = o.velocity.into();
         let sd = o.safe_distance;
+        let acc = o.accel_bound;
         let (ctor, args) = match o.shape {
             Shape::Sphere { center, radius } => (
                 "sphere",
@@ -185,6 +202,7 @@ impl PyObstacle {
                         radius.into_pyobject(py)?.into_any(),
                         v.into_pyobject(py)?.into_any(),
                         sd.into_pyobject(py)?.into_any(),
+                        acc.into_pyobject(py)?.into_any(),
                     ],
                 )?,
             ),
@@ -198,6 +216,7 @@ impl PyObstacle {
                         radius.into_pyobject(py)?.into_any(),
                         v.into_pyobject(py)?.into_any(),
                         sd.into_pyobject(py)?.into_any(),
+                        acc.into_pyobject(py)?.into_any(),
                     ],
                 )?,
             ),
@@ -226,6 +245,7 @@ impl PyObstacle {
                                 .to_owned()
                                 .into_any(),
                             sd.into_pyobject(py)?.into_any(),
+                            acc.into_pyobject(py)?.into_any(),
                         ],
                     )?,
                 )
@@ -247,6 +267,7 @@ impl PyObstacle {
                         rect.half_sizes.into_pyobject(py)?.into_any(),
                         v.into_pyobject(py)?.into_any(),
                         sd.into_pyobject(py)?.into_any(),
+                        acc.into_pyobject(py)?.into_any(),
                     ],
                 )?,
             ),

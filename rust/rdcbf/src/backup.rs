@@ -134,6 +134,10 @@ pub struct CheckSetup<'a> {
     /// any direction (an obstacle that turns, reverses or oscillates). Every value contains
     /// the constant-velocity prediction's set.
     pub turn: Real,
+    /// The share of each obstacle's [`Obstacle::accel_bound`] the prediction assumes (the
+    /// filter's `backup_accel_scale`): obstacle `j` is within `accel_scale a_j t² / 2` more of
+    /// its predicted position at time `t`.
+    pub accel_scale: Real,
     /// The base position at `t0` and the box `[x_min, x_max, y_min, y_max]` it must stay in.
     pub workspace: Option<(Point3, [Real; 4])>,
 }
@@ -243,8 +247,14 @@ impl CheckSetup<'_> {
                 }
                 // Whole-horizon cull on the bounding spheres at t0.
                 let sphere_gap = pr.sphere_gap(cap, &(pr.velocity * self.t0));
-                let growth0 = pr.eps_v * self.t0 + self.tube_at(cap.drift, shape0);
-                if sphere_gap - growth0 - rate * (end - self.t0) >= tolerance {
+                let growth0 =
+                    pr.eps_v * self.t0 + pr.swerve(self.t0) + self.tube_at(cap.drift, shape0);
+                if sphere_gap
+                    - growth0
+                    - rate * (end - self.t0)
+                    - (pr.swerve(end) - pr.swerve(self.t0))
+                    >= tolerance
+                {
                     continue;
                 }
                 let (t_fail, c_min) = self.walk(
@@ -254,7 +264,7 @@ impl CheckSetup<'_> {
                     (pr.centre, pr.bound + pr.sphere_r),
                     (&pr.velocity, v_b),
                     stop,
-                    pr.eps_v,
+                    (pr.eps_v, pr.accel),
                     rate,
                     end,
                     (sphere_gap, growth0),
@@ -309,7 +319,7 @@ impl CheckSetup<'_> {
                 let pr = self.predict(obs, eps_v);
                 let offset = pr.velocity * t - v_b * (t - self.t0);
                 for cap in self.capsules {
-                    let growth = pr.eps_v * t + self.tube_at(cap.drift, shape);
+                    let growth = pr.eps_v * t + pr.swerve(t) + self.tube_at(cap.drift, shape);
                     // The spheres' gap bounds the clearance from below: no shortfall beyond
                     // what is already counted (for a structure, what it already holds).
                     let counted = if pr.moving { worst } else { stuck_now };
@@ -336,17 +346,23 @@ impl CheckSetup<'_> {
     fn predict(&self, obs: &Obstacle, eps_v: Real) -> Prediction {
         let (centre, bound) = obs.bounding_sphere();
         let speed = obs.velocity.norm();
-        let moving = speed > STATIC_SPEED;
+        let accel = self.accel_scale * obs.accel_bound;
+        // An obstacle that may accelerate is never a structure, even at the end of a stroke.
+        let moving = speed > STATIC_SPEED || accel > 0.0;
         let margin = if moving {
             self.margin
         } else {
             self.static_margin
         };
+        // The turn model stays on top of the acceleration bound: predicting an obstacle with a
+        // bound by the bound alone collided in 13 of 8,000 held-out hard episodes against 9
+        // with both (README, "Acceleration bounds").
         Prediction {
             centre,
             bound,
             velocity: obs.velocity * (1.0 - self.turn),
             eps_v: eps_v + self.turn * speed,
+            accel,
             moving,
             clear_r: obs.radius() + obs.safe_distance + margin,
             sphere_r: obs.safe_distance + margin,
@@ -371,7 +387,7 @@ impl CheckSetup<'_> {
         (centre, bound): (Point3, Real),
         (velocity, v_b): (&Vector3, &Vector3),
         stop: Real,
-        eps_v: Real,
+        (eps_v, accel): (Real, Real),
         rate: Real,
         end: Real,
         at_t0: (Real, Real),
@@ -388,7 +404,7 @@ impl CheckSetup<'_> {
             if k > 0 {
                 // The bounding spheres first: a lower bound on the clearance, cheap.
                 sphere = (cap.centre - centre - offset).norm() - cap.reach - bound;
-                growth = eps_v * t + self.tube(cap.drift, t);
+                growth = eps_v * t + 0.5 * accel * t * t + self.tube(cap.drift, t);
             }
             let mut c = sphere - growth;
             if c < tolerance {
@@ -402,7 +418,15 @@ impl CheckSetup<'_> {
             if rate <= 0.0 {
                 return (end, c_min);
             }
-            t += c * per_rate;
+            t += if accel > 0.0 {
+                // The growth's part `accel t² / 2` adds `accel (t s + s² / 2)` over a step
+                // `s`: the clearance stays positive while `accel s² / 2 + (rate + accel t) s
+                // <= c`, up to the positive root (written without cancellation).
+                let b = rate + accel * t;
+                2.0 * c * (1.0 - 4.0 * Real::EPSILON) / (b + (b * b + 2.0 * accel * c).sqrt())
+            } else {
+                c * per_rate
+            };
             if t >= end {
                 return (end, c_min);
             }
@@ -421,7 +445,9 @@ struct Prediction {
     velocity: Vector3,
     /// How fast (m/s) the prediction's error grows: `eps_v + turn |v_hat|`.
     eps_v: Real,
-    /// Measured faster than [`STATIC_SPEED`].
+    /// The acceleration bound (m/s²) the prediction assumes: `accel_scale accel_bound`.
+    accel: Real,
+    /// Measured faster than [`STATIC_SPEED`], or with an acceleration bound.
     moving: bool,
     /// Distance kept beyond the obstacle's core on top of the capsule's radius: its radius, its
     /// safe distance and the margin (the filter's, or `static_margin` for static obstacles).
@@ -431,6 +457,12 @@ struct Prediction {
 }
 
 impl Prediction {
+    /// How far (m) the obstacle may leave the constant-velocity prediction by accelerating,
+    /// by time `t`: `accel t² / 2`.
+    fn swerve(&self, t: Real) -> Real {
+        0.5 * self.accel * t * t
+    }
+
     /// The gap between `cap`'s bounding sphere and the obstacle's, shifted by `offset` (the
     /// obstacle's motion relative to the capsule's), beyond `sphere_r`: a lower bound on the
     /// pair's clearance before the uncertainty growth.
@@ -532,7 +564,7 @@ mod tests {
     /// The margin `check` keeps from `obs`: the filter's for moving obstacles, `static_margin`
     /// for static ones.
     fn margin_of(s: &CheckSetup<'_>, obs: &Obstacle) -> Real {
-        if obs.velocity.norm() > STATIC_SPEED {
+        if obs.velocity.norm() > STATIC_SPEED || obs.accel_bound > 0.0 {
             s.margin
         } else {
             s.static_margin
@@ -557,6 +589,7 @@ mod tests {
             static_margin: 0.0,
             tube_gain: 0.0,
             turn: 0.0,
+            accel_scale: 1.0,
             workspace: None,
         }
     }
@@ -644,6 +677,71 @@ mod tests {
         );
     }
 
+    /// Random scenes of one oscillating obstacle (`p(t) = p + A d (sin(w t + phi) - sin phi)`,
+    /// measured exactly now, acceleration bound `A w²`) and one escape, each checked with the
+    /// acceleration bound scaled by `accel_scale`. Returns (verified, touched by the motion).
+    fn oscillating_scenes(accel_scale: Real) -> (usize, usize) {
+        let mut next = uniform(0x6a09_e667_f3bc_c909u64);
+        let (mut verified, mut touched) = (0, 0);
+        for _ in 0..400 {
+            let caps = [CapsuleSnapshot::new(
+                Point3::new(0.0, 0.0, 0.1),
+                Point3::new(0.2, 0.1, 1.0),
+                0.2,
+                0.0,
+            )];
+            let p = Point3::new(3.0 * next() - 1.5, 3.0 * next() - 1.5, 0.5);
+            let angle = std::f64::consts::TAU * next();
+            let d = Vector3::new(angle.cos(), angle.sin(), 0.0);
+            let (amplitude, omega) = (0.3 + 0.9 * next(), 0.5 + 2.5 * next());
+            let phi = std::f64::consts::TAU * next();
+            let v = d * (amplitude * omega * phi.cos());
+            let obs = [Obstacle::sphere(p, 0.1 + 0.2 * next(), v)
+                .unwrap()
+                .with_accel_bound(amplitude * omega * omega)
+                .unwrap()];
+            let eps = [0.0];
+            // The default turn share, which the check adds to the bound.
+            let s = CheckSetup {
+                accel_scale,
+                turn: 0.25,
+                ..setup(&caps, &obs, &eps)
+            };
+            let dir = escape_direction((next() * ESCAPE_DIRECTIONS as Real) as usize);
+            let v_b = dir * (next() * 1.2);
+            if !s.verifies(&v_b) {
+                continue;
+            }
+            verified += 1;
+            let worst = (0..=4_000)
+                .map(|k| {
+                    let t = s.horizon * k as Real / 4_000.0;
+                    let moved = d * (amplitude * ((omega * t + phi).sin() - phi.sin()));
+                    exact_clearance(&caps[0], &obs[0], &(moved - v_b * t), s.margin, 0.0)
+                })
+                .fold(Real::INFINITY, Real::min);
+            touched += usize::from(worst < -1e-9);
+        }
+        (verified, touched)
+    }
+
+    #[test]
+    fn with_the_acceleration_bound_verified_backups_survive_oscillating_obstacles() {
+        let (verified, touched) = oscillating_scenes(1.0);
+        assert!(verified > 40, "only {verified} scenes verified");
+        assert_eq!(
+            touched, 0,
+            "{touched} of {verified} verified backups were hit"
+        );
+        // Predicting the measured velocity alone does not cover them: the same scenes checked
+        // without the bound verify backups that the oscillation hits.
+        let (verified0, touched0) = oscillating_scenes(0.0);
+        assert!(
+            verified0 > verified && touched0 > 0,
+            "{verified0} / {touched0}"
+        );
+    }
+
     /// Brute force: the clearance at densely sampled times.
     fn sampled_min(s: &CheckSetup<'_>, v_b: &Vector3) -> Real {
         sampled_min_stopping(s, v_b, Real::INFINITY)
@@ -657,7 +755,8 @@ mod tests {
             for (obs, &eps) in s.obstacles.iter().zip(s.eps_v) {
                 for cap in s.capsules {
                     let off = obs.velocity * t - v_b * (t - s.t0).min(stop);
-                    let growth = eps * t + s.tube(cap.drift, t);
+                    let swerve = 0.5 * s.accel_scale * obs.accel_bound * t * t;
+                    let growth = eps * t + swerve + s.tube(cap.drift, t);
                     best = best.min(exact_clearance(cap, obs, &off, margin_of(s, obs), growth));
                 }
             }
@@ -709,7 +808,9 @@ mod tests {
             } else {
                 Obstacle::capsule(p, p + Vector3::new(0.3, 0.2, 0.6), 0.1, v).unwrap()
             };
-            let obs = [o];
+            // Half of them may accelerate (the quadratic growth and its advancement step).
+            let accel = if next() < 0.5 { 0.0 } else { 3.0 * next() };
+            let obs = [o.with_accel_bound(accel).unwrap()];
             let eps = [0.1 * next()];
             let s = CheckSetup {
                 tube_gain: if next() < 0.5 { 0.0 } else { 10.0 },
@@ -757,7 +858,8 @@ mod tests {
             } else {
                 pillar(p.x, p.y, [0.05 + 0.2 * next(), 0.05 + 0.2 * next()], v)
             };
-            let obs = [o];
+            let accel = if next() < 0.7 { 0.0 } else { 3.0 * next() };
+            let obs = [o.with_accel_bound(accel).unwrap()];
             let eps = [0.1 * next()];
             let s = CheckSetup {
                 tube_gain: if next() < 0.5 { 0.0 } else { 10.0 },

@@ -988,6 +988,7 @@ fn search_from_now<'a>(
         static_margin: p.margin * (1.0 - p.backup_band_share),
         tube_gain: BACKUP_FEEDBACK_GAIN,
         turn: p.backup_turn,
+        accel_scale: p.backup_accel_scale,
         workspace,
     }
 }

@@ -64,6 +64,12 @@ pub struct Obstacle {
     pub velocity: Vector3,
     /// A distance (m) this obstacle wants kept on top of the filter's global margin.
     pub safe_distance: Real,
+    /// A bound (m/s²) on how fast the obstacle's true velocity may change, as the shield is
+    /// told it (an oscillating plate's `|A| omega²`, say); 0 (the default) for an obstacle
+    /// known to keep its velocity. Only the backup check uses it: it widens the obstacle's
+    /// predicted position by `accel_bound t² / 2` on top of the velocity error (module
+    /// [`crate::backup`]). The QP's rows are the paper's and do not.
+    pub accel_bound: Real,
 }
 
 fn check_radius(name: &'static str, r: Real) -> Result<()> {
@@ -84,6 +90,7 @@ impl Obstacle {
             shape,
             velocity,
             safe_distance: 0.0,
+            accel_bound: 0.0,
         })
     }
 
@@ -148,6 +155,14 @@ impl Obstacle {
     pub fn with_safe_distance(mut self, safe_distance: Real) -> Result<Self> {
         check_radius("safe_distance", safe_distance)?;
         self.safe_distance = safe_distance;
+        Ok(self)
+    }
+
+    /// The same obstacle with an acceleration bound (m/s², >= 0; see
+    /// [`accel_bound`](Self::accel_bound)).
+    pub fn with_accel_bound(mut self, accel_bound: Real) -> Result<Self> {
+        check_radius("accel_bound", accel_bound)?;
+        self.accel_bound = accel_bound;
         Ok(self)
     }
 
@@ -235,7 +250,7 @@ impl Obstacle {
         Ok(Self {
             shape,
             velocity: *velocity,
-            safe_distance: self.safe_distance,
+            ..*self
         })
     }
 

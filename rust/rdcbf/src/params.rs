@@ -207,6 +207,13 @@ pub struct FilterParams {
     /// margin` from them (`CheckSetup::static_margin`). 0 keeps the whole margin, as the QP's
     /// rows do; 1 lets an escape pass a structure at the check's tolerance from it.
     pub backup_band_share: Real,
+    /// How much of each obstacle's acceleration bound ([`Obstacle::accel_bound`]) the backup
+    /// check assumes, `>= 0`: 1 (the default) widens an obstacle's predicted position by
+    /// `accel_bound t² / 2`, 0 predicts as if every velocity stayed within `eps_v` of its
+    /// measurement for the whole horizon (the check before 2026-12-17's acceleration bounds).
+    ///
+    /// [`Obstacle::accel_bound`]: crate::obstacle::Obstacle::accel_bound
+    pub backup_accel_scale: Real,
 }
 
 impl Default for FilterParams {
@@ -239,6 +246,7 @@ impl Default for FilterParams {
             backup_turn: 0.25,
             backup_stop_share: 0.9,
             backup_band_share: 0.0,
+            backup_accel_scale: 1.0,
         }
     }
 }
@@ -347,6 +355,7 @@ impl FilterParams {
                 reason: format!("must be in [0, 1], got {}", self.backup_band_share),
             });
         }
+        non_negative("backup_accel_scale", self.backup_accel_scale)?;
         if !self.variant.disturbance_term() {
             return Ok(());
         }
@@ -412,7 +421,8 @@ macro_rules! real_fields {
             backup_buffer,
             backup_turn,
             backup_stop_share,
-            backup_band_share
+            backup_band_share,
+            backup_accel_scale
         )
     };
 }

@@ -13,7 +13,7 @@ use rdcbf::params::{Feasibility, FilterParams, Variant};
 use rdcbf::RdcbfError;
 
 /// Every parameter name `FilterParams::validate` may report.
-const PARAMETER_NAMES: [&str; 22] = [
+const PARAMETER_NAMES: [&str; 23] = [
     "gamma",
     "alpha",
     "beta",
@@ -36,6 +36,7 @@ const PARAMETER_NAMES: [&str; 22] = [
     "backup_turn",
     "backup_stop_share",
     "backup_band_share",
+    "backup_accel_scale",
 ];
 
 /// Mostly ordinary magnitudes in `[-scale, scale]`, sometimes zero, tiny or large.
@@ -205,7 +206,7 @@ fn any_params() -> impl Strategy<Value = FilterParams> {
     };
     (
         prop::sample::select(Variant::ALL.to_vec()),
-        prop::collection::vec(value(), 22),
+        prop::collection::vec(value(), 23),
         (any::<bool>(), any::<bool>(), any::<bool>()),
         prop::sample::select(Feasibility::ALL.to_vec()),
     )
@@ -218,6 +219,7 @@ fn any_params() -> impl Strategy<Value = FilterParams> {
             backup_turn: v[19],
             backup_stop_share: v[20],
             backup_band_share: v[21],
+            backup_accel_scale: v[22],
             gamma: v[0],
             alpha: v[1],
             beta: v[2],

@@ -216,7 +216,14 @@ fn obstacle(v: &Value, what: &str) -> Obstacle {
         }
         other => panic!("{what}: unknown obstacle kind {other:?}"),
     };
+    // The acceleration bound follows the safe distance (absent from logs written before it).
+    let accel = a
+        .iter()
+        .position(|x| std::ptr::eq(x, safe_distance))
+        .and_then(|k| a.get(k + 1))
+        .map_or(0.0, |x| real(x, what));
     o.and_then(|o| o.with_safe_distance(real(safe_distance, what)))
+        .and_then(|o| o.with_accel_bound(accel))
         .unwrap_or_else(|e| panic!("{what}: {e}"))
 }
 
