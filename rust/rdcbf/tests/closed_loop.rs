@@ -88,11 +88,37 @@ struct Mover {
     kind: Kind,
     position: Point3,
     velocity: Vector3,
+    /// An oscillation instead of a straight line: `centre + amplitude sin(omega t + phase)`.
+    swing: Option<Swing>,
+}
+
+#[derive(Clone, Copy)]
+struct Swing {
+    centre: Point3,
+    amplitude: Vector3,
+    omega: Real,
+    phase: Real,
+}
+
+impl Swing {
+    fn at(&self, t: Real) -> (Point3, Vector3) {
+        let arg = self.omega * t + self.phase;
+        (
+            self.centre + self.amplitude * arg.sin(),
+            self.amplitude * (self.omega * arg.cos()),
+        )
+    }
+
+    /// The largest acceleration of the motion, `|A| omega²`: what the shield is told.
+    fn accel_bound(&self) -> Real {
+        self.amplitude.norm() * self.omega * self.omega
+    }
 }
 
 impl Mover {
     fn obstacle(&self, velocity: Vector3) -> Obstacle {
-        match self.kind {
+        let accel = self.swing.map_or(0.0, |s| s.accel_bound());
+        let o = match self.kind {
             Kind::Sphere(r) => Obstacle::sphere(self.position, r, velocity).unwrap(),
             Kind::Capsule(h, r) => Obstacle::capsule(
                 self.position - Vector3::z() * h,
@@ -101,13 +127,18 @@ impl Mover {
                 velocity,
             )
             .unwrap(),
-        }
+        };
+        o.with_accel_bound(accel).unwrap()
     }
 }
 
 /// One control period of the movers: straight on, bouncing off the arena's walls.
-fn advance(movers: &mut [Mover], arena: [Real; 4]) {
+fn advance(movers: &mut [Mover], arena: [Real; 4], t: Real) {
     for m in movers.iter_mut() {
+        if let Some(swing) = m.swing {
+            (m.position, m.velocity) = swing.at(t);
+            continue;
+        }
         m.position += m.velocity * DT;
         if m.position.x < arena[0] || m.position.x > arena[1] {
             m.velocity.x = -m.velocity.x;
@@ -152,6 +183,7 @@ fn scenario_a(rng: &mut Rng, speed: Real) -> Layout {
             kind,
             position: jitter(p),
             velocity: Vector3::new(dir[0], dir[1], 0.0) * speed,
+            swing: None,
         })
         .collect();
     Layout {
@@ -187,6 +219,7 @@ fn clutter(rng: &mut Rng) -> Layout {
             kind,
             position: Point3::new(x, y, z),
             velocity: Vector3::zeros(),
+            swing: None,
         });
     }
     for k in 0..10 {
@@ -197,6 +230,7 @@ fn clutter(rng: &mut Rng) -> Layout {
             kind,
             position: Point3::new(x, lane_y(k / 2), z),
             velocity: Vector3::new(speed, 0.0, 0.0),
+            swing: None,
         });
     }
     Layout {
@@ -242,6 +276,7 @@ fn generated(rng: &mut Rng) -> Layout {
                 kind: Kind::Capsule(0.7, 0.1),
                 position: Point3::new(p.x, p.y, 0.7),
                 velocity: Vector3::zeros(),
+                swing: None,
             });
         }
     }
@@ -286,6 +321,61 @@ fn generated(rng: &mut Rng) -> Layout {
             kind,
             position: Point3::new(start.x, start.y, z),
             velocity: dir * speed,
+            swing: None,
+        });
+    }
+    let goal = along * goal_dist;
+    Layout {
+        movers,
+        goal: [goal.x, goal.y],
+        arena: [-50.0, 50.0, -50.0, 50.0],
+    }
+}
+
+/// Three to five plates at arm height oscillating across the straight start-goal line
+/// (spheres of radius 0.15-0.3 m at 0.7-1.1 m, amplitude 0.5-1.2 m, peak speed 0.5-0.9 m/s,
+/// like the generator's hard oscillating-plate family), plus three crossers. Each
+/// oscillation's velocity changes within the horizon, which the constant-velocity prediction
+/// does not cover: the shield is told each one's acceleration bound `|A| omega²`.
+fn oscillating(rng: &mut Rng) -> Layout {
+    let goal_dist = rng.range(4.0, 6.0);
+    let heading = rng.range(0.0, std::f64::consts::TAU);
+    let along = Vector3::new(heading.cos(), heading.sin(), 0.0);
+    let side = Vector3::new(-along.y, along.x, 0.0);
+    let mut movers = Vec::new();
+    let plates = 3 + (rng.next() * 3.0) as usize;
+    for _ in 0..plates {
+        let s = rng.range(1.5, goal_dist - 0.5);
+        let amplitude = rng.range(0.5, 1.2);
+        let omega = rng.range(0.5, 0.9) / amplitude;
+        let centre = Point3::origin() + along * s + side * rng.range(-0.3, 0.3);
+        let swing = Swing {
+            centre: Point3::new(centre.x, centre.y, rng.range(0.7, 1.1)),
+            amplitude: side * amplitude,
+            omega,
+            phase: rng.range(0.0, std::f64::consts::TAU),
+        };
+        let (position, velocity) = swing.at(0.0);
+        movers.push(Mover {
+            kind: Kind::Sphere(rng.range(0.15, 0.3)),
+            position,
+            velocity,
+            swing: Some(swing),
+        });
+    }
+    for k in 0..3 {
+        let speed = rng.range(0.4, 0.8);
+        let s_meet = rng.range(1.5, goal_dist);
+        let t_meet = s_meet / rng.range(0.5, 1.0);
+        let sgn = if k % 2 == 0 { 1.0 } else { -1.0 };
+        let dir = side * sgn;
+        let start = Point3::origin() + along * s_meet - dir * (speed * t_meet);
+        let h = rng.range(0.3, 0.6);
+        movers.push(Mover {
+            kind: Kind::Capsule(h, rng.range(0.08, 0.14)),
+            position: Point3::new(start.x, start.y, h),
+            velocity: dir * speed,
+            swing: None,
         });
     }
     let goal = along * goal_dist;
@@ -325,22 +415,14 @@ struct Outcome {
     braking: usize,
 }
 
-fn run_with(
-    variant: Variant,
-    feasibility: Feasibility,
-    layout: Layout,
-    seed: u64,
-    disturbed: bool,
-) -> Outcome {
+fn run_with(base: FilterParams, layout: Layout, seed: u64, disturbed: bool) -> Outcome {
     let mut rng = Rng(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1);
     let model = ur5e_on_holonomic_base();
     let (w0, w1) = Disturbance::bounds();
     let params = FilterParams {
-        variant,
-        feasibility,
         omega0: if disturbed { w0 } else { 0.0 },
         omega1: if disturbed { w1 } else { 0.0 },
-        ..FilterParams::default()
+        ..base
     };
     let limits = Limits::velocity(
         VectorN::from_column_slice(&[-1.0, -1.0, -2.0, -2.0, -3.0, -3.0, -3.0, -3.0]),
@@ -395,7 +477,7 @@ fn run_with(
         } else {
             VectorN::zeros()
         };
-        advance(&mut movers, arena);
+        advance(&mut movers, arena, t + DT);
         out.h_min = out
             .h_min
             .min(true_h_min(&model, &mut fk, &q, &movers, params.margin));
@@ -424,6 +506,20 @@ fn sweep_with(
     layout: impl Fn(&mut Rng) -> Layout,
     disturbed: bool,
 ) -> Summary {
+    let base = FilterParams {
+        variant,
+        feasibility,
+        ..FilterParams::default()
+    };
+    sweep_params(base, layout, disturbed)
+}
+
+/// [`sweep_with`] for any parameters (their `omega0`, `omega1` set by `disturbed`).
+fn sweep_params(
+    base: FilterParams,
+    layout: impl Fn(&mut Rng) -> Layout,
+    disturbed: bool,
+) -> Summary {
     let mut s = Summary {
         violations: 0,
         worst: Real::INFINITY,
@@ -432,7 +528,7 @@ fn sweep_with(
     };
     for seed in 0..runs() as u64 {
         let mut rng = Rng(seed * 7919 + 17);
-        let o = run_with(variant, feasibility, layout(&mut rng), seed, disturbed);
+        let o = run_with(base, layout(&mut rng), seed, disturbed);
         s.violations += usize::from(o.h_min < 0.0);
         s.worst = s.worst.min(o.h_min);
         s.reached += usize::from(o.reached);
@@ -514,6 +610,28 @@ fn the_default_shield_keeps_every_barrier_in_generated_layouts() {
 }
 
 #[test]
+fn the_default_shield_keeps_every_barrier_among_oscillating_plates() {
+    // With each plate's acceleration bound (the default, `backup_accel_scale` 1) the default
+    // must keep h >= 0 in every run; the check without the bounds is reported beside it.
+    let s = sweep_with(Variant::Rdcbf, Feasibility::Backup, oscillating, true);
+    report("oscillate", Variant::Rdcbf, &s);
+    let blind = sweep_params(
+        FilterParams {
+            backup_accel_scale: 0.0,
+            ..FilterParams::default()
+        },
+        oscillating,
+        true,
+    );
+    report("osc/no a", Variant::Rdcbf, &blind);
+    assert_eq!(
+        s.violations, 0,
+        "the default shield went below h = 0 among oscillating plates (worst {})",
+        s.worst
+    );
+}
+
+#[test]
 fn without_a_filter_scenario_a_collides() {
     // The layout is not trivial: driving straight to the goal hits an obstacle in most runs.
     let model = ur5e_on_holonomic_base();
@@ -551,6 +669,7 @@ fn ring(rng: &mut Rng) -> Layout {
                 kind: Kind::Capsule(0.6, 0.12),
                 position: Point3::new(1.6 * c, 1.6 * s, 0.6),
                 velocity: Vector3::new(-c, -s, 0.0) * rng.range(0.4, 0.6),
+                swing: None,
             }
         })
         .collect();
@@ -588,7 +707,8 @@ fn explain_escapes_agrees_with_the_gatekeeper_and_changes_nothing() {
         let mut q = VectorN::zeros();
         q.fixed_rows_mut::<6>(2).copy_from_slice(&HOME);
         let mut qdot = VectorN::zeros();
-        for _ in 0..400 {
+        for k in 0..400 {
+            let t = k as Real * DT;
             let obstacles: Vec<Obstacle> = movers
                 .iter()
                 .map(|m| m.obstacle(m.velocity * VELOCITY_SCALE))
@@ -616,7 +736,7 @@ fn explain_escapes_agrees_with_the_gatekeeper_and_changes_nothing() {
             explained_verified += usize::from(any_from_now);
             q += u * DT;
             qdot = u;
-            advance(&mut movers, arena);
+            advance(&mut movers, arena, t + DT);
         }
     }
     // Both branches were exercised.
