@@ -537,6 +537,23 @@ mod tests {
         }
     }
 
+    /// A leaning capsule of radius 0.2 (a stand-in for the robot in the random scenes)
+    /// drifting at most at `drift` m/s.
+    fn leaning(drift: Real) -> [CapsuleSnapshot; 1] {
+        [CapsuleSnapshot::new(
+            Point3::new(0.0, 0.0, 0.1),
+            Point3::new(0.2, 0.1, 1.0),
+            0.2,
+            drift,
+        )]
+    }
+
+    /// One of the escape directions at random, at a random speed up to `top` (m/s).
+    fn random_escape(next: &mut impl FnMut() -> Real, top: Real) -> Vector3 {
+        let dir = escape_direction((next() * ESCAPE_DIRECTIONS as Real) as usize);
+        dir * (next() * top)
+    }
+
     fn robot() -> Vec<CapsuleSnapshot> {
         // A vertical capsule at the origin (a stand-in for the robot).
         vec![CapsuleSnapshot::new(
@@ -628,12 +645,7 @@ mod tests {
         let mut next = uniform(0x9e37_79b9_7f4a_7c15u64);
         let (mut verified, mut touched) = (0, 0);
         for _ in 0..300 {
-            let caps = [CapsuleSnapshot::new(
-                Point3::new(0.0, 0.0, 0.1),
-                Point3::new(0.2, 0.1, 1.0),
-                0.2,
-                0.2 * next(),
-            )];
+            let caps = leaning(0.2 * next());
             let p = Point3::new(3.0 * next() - 1.5, 3.0 * next() - 1.5, 0.5);
             let v = Vector3::new(2.0 * next() - 1.0, 2.0 * next() - 1.0, 0.0) * 0.9;
             let obs = [Obstacle::sphere(p, 0.1 + 0.2 * next(), v).unwrap()];
@@ -643,8 +655,7 @@ mod tests {
                 tube_gain: if next() < 0.5 { 0.0 } else { 10.0 },
                 ..setup(&caps, &obs, &eps)
             };
-            let dir = escape_direction((next() * ESCAPE_DIRECTIONS as Real) as usize);
-            let v_b = dir * (next() * 1.2);
+            let v_b = random_escape(&mut next, 1.2);
             if !s.verifies(&v_b) {
                 continue;
             }
@@ -660,21 +671,27 @@ mod tests {
         (verified, touched)
     }
 
-    #[test]
-    fn with_full_turn_verified_backups_survive_obstacles_that_turn() {
-        let (verified, touched) = turning_scenes(1.0);
+    /// `scenes(1)` (the model on) verifies more than 40 backups and none is hit; `scenes(0)`
+    /// (off) verifies more and some are hit: the model covers motions the prediction without
+    /// it does not.
+    fn assert_the_model_covers(scenes: impl Fn(Real) -> (usize, usize)) {
+        let (verified, touched) = scenes(1.0);
         assert!(verified > 40, "only {verified} scenes verified");
         assert_eq!(
             touched, 0,
             "{touched} of {verified} verified backups were hit"
         );
-        // The constant-velocity prediction does not cover such motions: the same scenes
-        // checked with turn = 0 verify backups that a turning obstacle hits.
-        let (verified0, touched0) = turning_scenes(0.0);
+        let (verified0, touched0) = scenes(0.0);
         assert!(
             verified0 > verified && touched0 > 0,
             "{verified0} / {touched0}"
         );
+    }
+
+    #[test]
+    fn with_full_turn_verified_backups_survive_obstacles_that_turn() {
+        // With turn = 0 the constant-velocity prediction does not cover obstacles that turn.
+        assert_the_model_covers(turning_scenes);
     }
 
     /// Random scenes of one oscillating obstacle (`p(t) = p + A d (sin(w t + phi) - sin phi)`,
@@ -684,12 +701,7 @@ mod tests {
         let mut next = uniform(0x6a09_e667_f3bc_c909u64);
         let (mut verified, mut touched) = (0, 0);
         for _ in 0..400 {
-            let caps = [CapsuleSnapshot::new(
-                Point3::new(0.0, 0.0, 0.1),
-                Point3::new(0.2, 0.1, 1.0),
-                0.2,
-                0.0,
-            )];
+            let caps = leaning(0.0);
             let p = Point3::new(3.0 * next() - 1.5, 3.0 * next() - 1.5, 0.5);
             let angle = std::f64::consts::TAU * next();
             let d = Vector3::new(angle.cos(), angle.sin(), 0.0);
@@ -707,8 +719,7 @@ mod tests {
                 turn: 0.25,
                 ..setup(&caps, &obs, &eps)
             };
-            let dir = escape_direction((next() * ESCAPE_DIRECTIONS as Real) as usize);
-            let v_b = dir * (next() * 1.2);
+            let v_b = random_escape(&mut next, 1.2);
             if !s.verifies(&v_b) {
                 continue;
             }
@@ -727,19 +738,8 @@ mod tests {
 
     #[test]
     fn with_the_acceleration_bound_verified_backups_survive_oscillating_obstacles() {
-        let (verified, touched) = oscillating_scenes(1.0);
-        assert!(verified > 40, "only {verified} scenes verified");
-        assert_eq!(
-            touched, 0,
-            "{touched} of {verified} verified backups were hit"
-        );
-        // Predicting the measured velocity alone does not cover them: the same scenes checked
-        // without the bound verify backups that the oscillation hits.
-        let (verified0, touched0) = oscillating_scenes(0.0);
-        assert!(
-            verified0 > verified && touched0 > 0,
-            "{verified0} / {touched0}"
-        );
+        // Without the bound, predicting the measured velocity does not cover an oscillation.
+        assert_the_model_covers(oscillating_scenes);
     }
 
     /// Brute force: the clearance at densely sampled times.
@@ -795,12 +795,7 @@ mod tests {
         let mut next = uniform(0x2545_f491_4f6c_dd1du64);
         let (mut verified, mut rejected) = (0, 0);
         for _ in 0..400 {
-            let caps = [CapsuleSnapshot::new(
-                Point3::new(0.0, 0.0, 0.1),
-                Point3::new(0.2, 0.1, 1.0),
-                0.2,
-                0.3 * next(),
-            )];
+            let caps = leaning(0.3 * next());
             let p = Point3::new(4.0 * next() - 2.0, 4.0 * next() - 2.0, 0.5);
             let v = Vector3::new(2.0 * next() - 1.0, 2.0 * next() - 1.0, 0.0) * 0.9;
             let o = if next() < 0.5 {
@@ -840,12 +835,7 @@ mod tests {
         let mut next = uniform(0x5851_f42d_4c95_7f2du64);
         let (mut verified, mut rejected) = (0, 0);
         for _ in 0..400 {
-            let caps = [CapsuleSnapshot::new(
-                Point3::new(0.0, 0.0, 0.1),
-                Point3::new(0.2, 0.1, 1.0),
-                0.2,
-                0.3 * next(),
-            )];
+            let caps = leaning(0.3 * next());
             let p = Point3::new(4.0 * next() - 2.0, 4.0 * next() - 2.0, 0.5);
             // Half of them structures, the rest movers.
             let v = if next() < 0.5 {

@@ -324,12 +324,7 @@ fn generated(rng: &mut Rng) -> Layout {
             swing: None,
         });
     }
-    let goal = along * goal_dist;
-    Layout {
-        movers,
-        goal: [goal.x, goal.y],
-        arena: [-50.0, 50.0, -50.0, 50.0],
-    }
+    open_layout(movers, along * goal_dist)
 }
 
 /// Three to five plates at arm height oscillating across the straight start-goal line
@@ -378,7 +373,11 @@ fn oscillating(rng: &mut Rng) -> Layout {
             swing: None,
         });
     }
-    let goal = along * goal_dist;
+    open_layout(movers, along * goal_dist)
+}
+
+/// A layout in open space (an arena far wider than the run) with the goal at `goal`.
+fn open_layout(movers: Vec<Mover>, goal: Vector3) -> Layout {
     Layout {
         movers,
         goal: [goal.x, goal.y],
