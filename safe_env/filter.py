@@ -17,6 +17,7 @@ from safe_env import _rdcbf
 from safe_env.envs.obstacles import ObstacleState
 from safe_env.errors import InvalidInputError
 from safe_env.robot_model import RobotDescription
+from safe_env.scenario import Scenario
 
 __all__ = [
     "PAPER_FILTER",
@@ -150,6 +151,12 @@ def obstacle_from_state(
         rotation = np.asarray(state.rotation)
         return _rdcbf.Obstacle.cuboid(c, rotation, size, v, exact=exact_cuboids, accel_bound=a_max)
     raise InvalidInputError(f"obstacle {state.name!r} has unknown type {state.type!r}")
+
+
+def acceleration_bounds(scenario: Scenario) -> list[float]:
+    """Per obstacle of ``scenario``, in its order, the bound on its acceleration (m/s²) the
+    backup check is told: ``Motion.acceleration_bound`` at the scenario's speed scale."""
+    return [o.motion.acceleration_bound(scenario.obstacle_speed) for o in scenario.obstacles]
 
 
 def obstacles_from_states(

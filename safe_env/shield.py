@@ -39,7 +39,13 @@ from gymnasium.utils import EzPickle
 
 from safe_env import _rdcbf
 from safe_env.errors import InvalidInputError, check_action
-from safe_env.filter import VARIANTS, make_filter, make_params, obstacles_from_states
+from safe_env.filter import (
+    VARIANTS,
+    acceleration_bounds,
+    make_filter,
+    make_params,
+    obstacles_from_states,
+)
 from safe_env.scenario import Scenario
 
 __all__ = [
@@ -267,10 +273,7 @@ class Shield:
         # Shapes are set once per episode; every step only moves them (update_obstacles).
         # What the shield is told of how fast each obstacle may change its velocity (an
         # oscillation's |A| omega²; 0 for constant velocities and structures), never its path.
-        scenario = env.scenario
-        self.accel_bounds = [
-            o.motion.acceleration_bound(scenario.obstacle_speed) for o in scenario.obstacles
-        ]
+        self.accel_bounds = acceleration_bounds(env.scenario)
         self.filter.set_obstacles(
             obstacles_from_states(env.measured_obstacles(), self.exact_cuboids, self.accel_bounds)
         )
