@@ -13,7 +13,12 @@ import pytest
 import safe_env
 from safe_env import _rdcbf
 from safe_env.envs.obstacles import ObstacleTrajectories
-from safe_env.filter import make_filter, make_params, obstacles_from_states
+from safe_env.filter import (
+    acceleration_bounds,
+    make_filter,
+    make_params,
+    obstacles_from_states,
+)
 
 RANDOM_ID = "safe_env/MobileManipulatorRandom-v0"
 
@@ -58,10 +63,7 @@ def test_the_shield_tells_the_check_each_oscillations_bound():
     try:
         env.reset(seed=3)
         core = env.get_wrapper_attr("core")
-        scenario = env.unwrapped.scenario
-        expected = [
-            o.motion.acceleration_bound(scenario.obstacle_speed) for o in scenario.obstacles
-        ]
+        expected = acceleration_bounds(env.unwrapped.scenario)
         assert core.accel_bounds == expected
         assert any(a > 0.0 for a in expected)
         native = obstacles_from_states(env.unwrapped.measured_obstacles(), False, expected)

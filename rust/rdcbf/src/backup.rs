@@ -51,6 +51,10 @@ pub const STATIC_SPEED: Real = 1e-3;
 /// for the whole horizon needs about `(L + g) horizon / margin` of them).
 pub const MAX_ADVANCE_STEPS: usize = 96;
 
+/// The factor (a few ulps below 1) by which the walk's advance is rounded down, so that it never
+/// exceeds the exact time the clearance is known to stay positive for.
+const ADVANCE_SHRINK: Real = 1.0 - 4.0 * Real::EPSILON;
+
 /// A capsule of the robot frozen at one posture, with its drift-rate bound.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CapsuleSnapshot {
@@ -260,12 +264,9 @@ impl CheckSetup<'_> {
                 let (t_fail, c_min) = self.walk(
                     cap,
                     obs,
-                    (pr.clear_r, tolerance),
-                    (pr.centre, pr.bound + pr.sphere_r),
-                    (&pr.velocity, v_b),
-                    stop,
-                    (pr.eps_v, pr.accel),
-                    rate,
+                    &pr,
+                    (tolerance, rate),
+                    (v_b, stop),
                     end,
                     (sphere_gap, growth0),
                 );
@@ -383,33 +384,31 @@ impl CheckSetup<'_> {
         &self,
         cap: &CapsuleSnapshot,
         obs: &Obstacle,
-        (clear_r, tolerance): (Real, Real),
-        (centre, bound): (Point3, Real),
-        (velocity, v_b): (&Vector3, &Vector3),
-        stop: Real,
-        (eps_v, accel): (Real, Real),
-        rate: Real,
+        pr: &Prediction,
+        (tolerance, rate): (Real, Real),
+        (v_b, stop): (&Vector3, Real),
         end: Real,
         at_t0: (Real, Real),
     ) -> (Real, Real) {
         let mut t = self.t0;
         let mut c_min = Real::INFINITY;
         let (mut sphere, mut growth) = at_t0;
+        let bound = pr.bound + pr.sphere_r;
+        let accel = pr.accel;
         // The advance `c / rate` as a product (the loop is one chain of dependent operations,
-        // and a division is its longest link), rounded down by a few ulps so that it never
-        // exceeds the quotient.
-        let per_rate = (1.0 - 4.0 * Real::EPSILON) / rate;
+        // and a division is its longest link).
+        let per_rate = ADVANCE_SHRINK / rate;
         for k in 0..MAX_ADVANCE_STEPS {
-            let offset = velocity * t - v_b * (t - self.t0).min(stop);
+            let offset = pr.velocity * t - v_b * (t - self.t0).min(stop);
             if k > 0 {
                 // The bounding spheres first: a lower bound on the clearance, cheap.
-                sphere = (cap.centre - centre - offset).norm() - cap.reach - bound;
-                growth = eps_v * t + 0.5 * accel * t * t + self.tube(cap.drift, t);
+                sphere = (cap.centre - pr.centre - offset).norm() - cap.reach - bound;
+                growth = pr.eps_v * t + pr.swerve(t) + self.tube(cap.drift, t);
             }
             let mut c = sphere - growth;
             if c < tolerance {
                 let res = obs.closest_to_segment(&cap.a0, &cap.a1, &offset);
-                c = res.d2.sqrt() - cap.radius - clear_r - growth;
+                c = res.d2.sqrt() - cap.radius - pr.clear_r - growth;
                 c_min = c_min.min(c);
                 if c < tolerance {
                     return (t, c_min);
@@ -423,7 +422,7 @@ impl CheckSetup<'_> {
                 // `s`: the clearance stays positive while `accel s² / 2 + (rate + accel t) s
                 // <= c`, up to the positive root (written without cancellation).
                 let b = rate + accel * t;
-                2.0 * c * (1.0 - 4.0 * Real::EPSILON) / (b + (b * b + 2.0 * accel * c).sqrt())
+                2.0 * c * ADVANCE_SHRINK / (b + (b * b + 2.0 * accel * c).sqrt())
             } else {
                 c * per_rate
             };

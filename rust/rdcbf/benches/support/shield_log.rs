@@ -183,12 +183,11 @@ fn obstacle(v: &Value, what: &str) -> Obstacle {
     let a = list(at(v, "args", what), what);
     let p3 = |i: usize| Point3::from(reals::<3>(&a[i], what));
     let v3 = |i: usize| Vector3::from(reals::<3>(&a[i], what));
-    let (o, safe_distance) = match kind {
-        "sphere" => (Obstacle::sphere(p3(0), real(&a[1], what), v3(2)), &a[3]),
-        "capsule" => (
-            Obstacle::capsule(p3(0), p3(1), real(&a[2], what), v3(3)),
-            &a[4],
-        ),
+    // Each constructor's arguments end with the safe distance (at index `sd`), then the
+    // acceleration bound (absent from logs written before it).
+    let (o, sd) = match kind {
+        "sphere" => (Obstacle::sphere(p3(0), real(&a[1], what), v3(2)), 3),
+        "capsule" => (Obstacle::capsule(p3(0), p3(1), real(&a[2], what), v3(3)), 4),
         "cuboid" => {
             let rows = list(&a[1], what);
             let r: Vec<[Real; 3]> = rows.iter().map(|row| reals::<3>(row, what)).collect();
@@ -198,10 +197,7 @@ fn obstacle(v: &Value, what: &str) -> Obstacle {
             } else {
                 CuboidModel::BoundingBox
             };
-            (
-                Obstacle::cuboid(p3(0), rotation, v3(2), model, v3(3)),
-                &a[5],
-            )
+            (Obstacle::cuboid(p3(0), rotation, v3(2), model, v3(3)), 5)
         }
         "plate" => {
             let axes = list(&a[1], what);
@@ -211,18 +207,13 @@ fn obstacle(v: &Value, what: &str) -> Obstacle {
             ];
             (
                 Obstacle::plate(p3(0), axes, reals::<2>(&a[2], what), v3(3)),
-                &a[4],
+                4,
             )
         }
         other => panic!("{what}: unknown obstacle kind {other:?}"),
     };
-    // The acceleration bound follows the safe distance (absent from logs written before it).
-    let accel = a
-        .iter()
-        .position(|x| std::ptr::eq(x, safe_distance))
-        .and_then(|k| a.get(k + 1))
-        .map_or(0.0, |x| real(x, what));
-    o.and_then(|o| o.with_safe_distance(real(safe_distance, what)))
+    let accel = a.get(sd + 1).map_or(0.0, |x| real(x, what));
+    o.and_then(|o| o.with_safe_distance(real(&a[sd], what)))
         .and_then(|o| o.with_accel_bound(accel))
         .unwrap_or_else(|e| panic!("{what}: {e}"))
 }
