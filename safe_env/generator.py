@@ -423,14 +423,15 @@ def _blocks(fp: _Footprint) -> bool:
 
 def peak_speed(obstacle: Obstacle, obstacle_speed: float = 1.0) -> float:
     """Largest speed of an obstacle's motion (m/s): constant velocity norm, waypoint speed or
-    oscillation peak ``2 pi |A| / T``, times the scenario's ``obstacle_speed``; 0 if static."""
+    oscillation peak ``|A| omega`` (``Motion.angular_frequency``), times the scenario's
+    ``obstacle_speed``; 0 if static."""
     m = obstacle.motion
     if m.kind == "velocity":
         value = float(np.linalg.norm(m.velocity))
     elif m.kind == "waypoints":
         value = float(m.speed)
     elif m.kind == "oscillate":
-        value = 2.0 * math.pi * float(np.linalg.norm(m.amplitude)) / float(m.period)
+        value = float(np.linalg.norm(m.amplitude)) * m.angular_frequency()
     else:
         value = 0.0
     return value * float(obstacle_speed)

@@ -142,15 +142,22 @@ class Motion:
     period: float
     phase: float
 
+    def angular_frequency(self, obstacle_speed: float = 1.0) -> float:
+        """The angular frequency (rad/s) of an oscillation at the speed scale
+        ``obstacle_speed``, ``2 pi s / T`` (the scale shortens the period); 0 for every other
+        motion. The env's trajectories, the generator's peak speeds and the shield's
+        acceleration bounds all take it from here."""
+        if self.kind != "oscillate":
+            return 0.0
+        return 2.0 * math.pi * float(obstacle_speed) / float(self.period)
+
     def acceleration_bound(self, obstacle_speed: float = 1.0) -> float:
         """The largest acceleration (m/s²) of this motion at the speed scale
         ``obstacle_speed``: ``|A| (2 pi s / T)²`` for an oscillation, 0 for standing still and
         for a constant velocity. A waypoint path turns at its corners instantly, which no finite
         bound describes: 0 here, and the backup check's turn model (``backup_turn``) stands in
         for it. What the shield is told of each obstacle (docs/architecture.md §6)."""
-        if self.kind != "oscillate":
-            return 0.0
-        omega = 2.0 * math.pi * float(obstacle_speed) / float(self.period)
+        omega = self.angular_frequency(obstacle_speed)
         return float(np.linalg.norm(self.amplitude)) * omega * omega
 
 

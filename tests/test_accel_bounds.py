@@ -54,6 +54,16 @@ def test_the_bound_is_the_motions_largest_acceleration_by_finite_differences():
                 assert bound == 0.0
                 assert accel[k] < 1e-6 or o.motion.kind == "waypoints"
         assert oscillating > 0
+        # the peak speed by finite differences is |A| omega, the generator's peak speed
+        speed = np.linalg.norm(np.diff(pos, axis=0), axis=2).max(axis=0) / dt
+        for k, o in enumerate(obstacles):
+            omega = o.motion.angular_frequency(1.3)
+            if o.motion.kind == "oscillate":
+                peak = float(np.linalg.norm(o.motion.amplitude)) * omega
+                assert speed[k] == pytest.approx(peak, rel=1e-3)
+                assert safe_env.generator.peak_speed(o, 1.3) == pytest.approx(peak, rel=1e-12)
+            else:
+                assert omega == 0.0
     finally:
         env.close()
 

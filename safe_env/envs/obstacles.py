@@ -112,7 +112,7 @@ class ObstacleTrajectories:
                 self._p0[i] -= self._vel[i] * m.anchor_time
             elif m.kind == "oscillate":
                 self._amp[i] = m.amplitude
-                self._omega[i] = 2.0 * np.pi * speed_scale / m.period
+                self._omega[i] = m.angular_frequency(speed_scale)
                 self._phase[i] = m.phase
             elif m.kind == "waypoints":
                 points = np.vstack([o.position, m.waypoints]) + offsets[i]
