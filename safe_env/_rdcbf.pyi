@@ -93,6 +93,7 @@ class FilterParams:
     backup_stop_share: float
     backup_band_share: float
     backup_accel_scale: float
+    backup_reserve: float
     feasibility: str
     self_collision: bool
     floor: bool

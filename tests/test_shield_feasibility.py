@@ -289,3 +289,49 @@ def test_the_default_keeps_the_base_out_of_a_gap_between_two_streams():
     assert not short.get("error") and not default.get("error")
     assert short["collided"] and short["unverified_steps"] > 0
     assert not default["collided"] and default["success"]
+
+
+def _closing_ring(q, radius, speed, n=12):
+    """``n`` balls on a ring of ``radius`` around the base, each closing in at ``speed``."""
+    balls = []
+    for k in range(n):
+        a = 2.0 * np.pi * k / n
+        d = np.array([np.cos(a), np.sin(a), 0.0])
+        centre = [q[0] + radius * d[0], q[1] + radius * d[1], 0.6]
+        balls.append(_rdcbf.Obstacle.sphere(centre, 0.15, velocity=(-speed * d).tolist()))
+    return balls
+
+
+def test_the_qp_answer_needs_an_escape_for_the_horizon_plus_the_reserve(env):
+    """A ring of balls closes in from every side. With ``backup_reserve`` 0.5 s, while some
+    escape keeps clear for the horizon plus the reserve from where the QP's answer leads, the
+    answer is applied (``qp_verified``, its survival that long); once only the horizon is left,
+    it turns to a verified escape from now, where the default (no reserve) still applies the
+    answer."""
+    q, qdot = env.robot_state()
+    u_nom = np.zeros(8)
+    u_nom[0] = 0.5
+    zero = {"eps_v_abs": 0.0, "eps_v_rel": 0.0, "omega0": 0.0, "omega1": 0.0}
+    defaults = _rdcbf.FilterParams()
+    assert defaults.backup_reserve == 0.0
+    horizon = defaults.backup_horizon
+    dt = 0.02
+    seen = set()
+    for radius in (1.6, 1.8, 2.0, 2.2):
+        ring = _closing_ring(q, radius, 0.9)
+        reserve = make_filter(
+            env.robot_description, make_params("rdcbf", {**zero, "backup_reserve": 0.5})
+        )
+        default = make_filter(env.robot_description, make_params("rdcbf", zero))
+        _, r = reserve.step(q, qdot, u_nom, dt, ring)
+        _, r0 = default.step(q, qdot, u_nom, dt, ring)
+        assert r0.backup == "qp_verified" and r0.backup_survival == pytest.approx(dt + horizon)
+        if r.backup == "qp_verified":
+            assert r.backup_survival == pytest.approx(dt + horizon + 0.5)
+        else:
+            assert r.backup == "escape" and r.backup_survival == pytest.approx(horizon)
+        seen.add(r.backup)
+    assert seen == {"qp_verified", "escape"}
+    for bad in (-0.1, float("nan"), float("inf")):
+        with pytest.raises(safe_env.InvalidInputError, match="backup_reserve"):
+            make_filter(env.robot_description, make_params("rdcbf", {"backup_reserve": bad}))

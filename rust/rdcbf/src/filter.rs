@@ -471,7 +471,7 @@ impl Filter {
         let after = CheckSetup {
             capsules: &b.next,
             t0: dt,
-            horizon: dt + p.backup_horizon,
+            horizon: dt + (p.backup_horizon + p.backup_reserve),
             // Tightened: the QP's answer must leave `backup_buffer` more from moving obstacles
             // than the escapes from now need, so the committed escape stays verified through
             // the small changes of the next steps (their measurements, the escape's speed).

@@ -214,6 +214,14 @@ pub struct FilterParams {
     ///
     /// [`Obstacle::accel_bound`]: crate::obstacle::Obstacle::accel_bound
     pub backup_accel_scale: Real,
+    /// How much longer (s) than `backup_horizon` the escape from where the QP's answer leads
+    /// must verify, `>= 0`: a tightening in time, as `backup_buffer` is one in distance. The
+    /// robot accepts the QP's answer only into states it could escape from for
+    /// `backup_horizon + backup_reserve`, while the escapes from now need only
+    /// `backup_horizon`; so it turns to a verified escape while one still exists, before the
+    /// state closes in. 0 (the default) asks the same horizon of both; 0.5 was measured and
+    /// not made the default (README, "A reserve in time").
+    pub backup_reserve: Real,
 }
 
 impl Default for FilterParams {
@@ -247,6 +255,7 @@ impl Default for FilterParams {
             backup_stop_share: 0.9,
             backup_band_share: 0.0,
             backup_accel_scale: 1.0,
+            backup_reserve: 0.0,
         }
     }
 }
@@ -356,6 +365,7 @@ impl FilterParams {
             });
         }
         non_negative("backup_accel_scale", self.backup_accel_scale)?;
+        non_negative("backup_reserve", self.backup_reserve)?;
         if !self.variant.disturbance_term() {
             return Ok(());
         }
@@ -422,7 +432,8 @@ macro_rules! real_fields {
             backup_turn,
             backup_stop_share,
             backup_band_share,
-            backup_accel_scale
+            backup_accel_scale,
+            backup_reserve
         )
     };
 }

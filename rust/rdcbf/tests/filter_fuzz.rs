@@ -13,7 +13,7 @@ use rdcbf::params::{Feasibility, FilterParams, Variant};
 use rdcbf::RdcbfError;
 
 /// Every parameter name `FilterParams::validate` may report.
-const PARAMETER_NAMES: [&str; 23] = [
+const PARAMETER_NAMES: [&str; 24] = [
     "gamma",
     "alpha",
     "beta",
@@ -37,6 +37,7 @@ const PARAMETER_NAMES: [&str; 23] = [
     "backup_stop_share",
     "backup_band_share",
     "backup_accel_scale",
+    "backup_reserve",
 ];
 
 /// Mostly ordinary magnitudes in `[-scale, scale]`, sometimes zero, tiny or large.
@@ -206,7 +207,7 @@ fn any_params() -> impl Strategy<Value = FilterParams> {
     };
     (
         prop::sample::select(Variant::ALL.to_vec()),
-        prop::collection::vec(value(), 23),
+        prop::collection::vec(value(), 24),
         (any::<bool>(), any::<bool>(), any::<bool>()),
         prop::sample::select(Feasibility::ALL.to_vec()),
     )
@@ -220,6 +221,7 @@ fn any_params() -> impl Strategy<Value = FilterParams> {
             backup_stop_share: v[20],
             backup_band_share: v[21],
             backup_accel_scale: v[22],
+            backup_reserve: v[23],
             gamma: v[0],
             alpha: v[1],
             beta: v[2],
