@@ -316,18 +316,19 @@ def test_the_qp_answer_needs_an_escape_for_the_horizon_plus_the_reserve(env):
     assert defaults.backup_reserve == 0.0
     horizon = defaults.backup_horizon
     dt = 0.02
+    extra = 0.5
     seen = set()
     for radius in (1.6, 1.8, 2.0, 2.2):
         ring = _closing_ring(q, radius, 0.9)
         reserve = make_filter(
-            env.robot_description, make_params("rdcbf", {**zero, "backup_reserve": 0.5})
+            env.robot_description, make_params("rdcbf", {**zero, "backup_reserve": extra})
         )
         default = make_filter(env.robot_description, make_params("rdcbf", zero))
         _, r = reserve.step(q, qdot, u_nom, dt, ring)
         _, r0 = default.step(q, qdot, u_nom, dt, ring)
         assert r0.backup == "qp_verified" and r0.backup_survival == pytest.approx(dt + horizon)
         if r.backup == "qp_verified":
-            assert r.backup_survival == pytest.approx(dt + horizon + 0.5)
+            assert r.backup_survival == pytest.approx(dt + horizon + extra)
         else:
             assert r.backup == "escape" and r.backup_survival == pytest.approx(horizon)
         seen.add(r.backup)
