@@ -98,6 +98,7 @@ class FilterParams:
     self_collision: bool
     floor: bool
     joint_limits: bool
+    eps_v_along: bool
     def __new__(cls, **kwargs: Any) -> FilterParams: ...
     @staticmethod
     def field_names() -> list[str]: ...

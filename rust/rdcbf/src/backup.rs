@@ -34,6 +34,10 @@ use crate::obstacle::Obstacle;
 /// wide is found.
 pub const ESCAPE_DIRECTIONS: usize = 16;
 
+/// Into how many pieces the filter's check splits an obstacle's along-error segment
+/// ([`CheckSetup::pieces`]) when the whole segment's ball fails a pair.
+pub const ALONG_PIECES: usize = 4;
+
 /// Gain (1/s) of the backup's feedback on its own path: the backup command is
 /// `v_b - d_hat - K (x - x_ref(t))` for the base and `-d_hat - K (q - q_ref)` for the arm, so a
 /// disturbance error of norm `e_d` keeps the robot within `e_d (1 - exp(-K t)) / K` of the
@@ -138,6 +142,18 @@ pub struct CheckSetup<'a> {
     /// any direction (an obstacle that turns, reverses or oscillates). Every value contains
     /// the constant-velocity prediction's set.
     pub turn: Real,
+    /// The part of each obstacle's velocity error that lies along its measured velocity,
+    /// relative to the measured speed (a speed-gain error of the sensor: `v_hat = s v`, as in
+    /// safe_env's measurement model). The true velocity is then within `along |v_hat|` of
+    /// `v_hat` *on the line through it*, and within `eps_v` of that segment: the prediction
+    /// is a segment of positions swept by a ball rather than one larger ball. 0 (and `eps_v`
+    /// holding the whole error) is the isotropic bound of the paper's theorem.
+    pub along: Real,
+    /// Into how many equal pieces the check splits that segment when the whole segment's
+    /// bounding ball fails a pair: each piece is predicted as a ball around its own velocity
+    /// (their union covers the segment), so a verified pair is verified for every velocity
+    /// on the segment. 1 never splits.
+    pub pieces: usize,
     /// The share of each obstacle's [`Obstacle::accel_bound`] the prediction assumes (the
     /// filter's `backup_accel_scale`): obstacle `j` is within `accel_scale a_j t² / 2` more of
     /// its predicted position at time `t`.
@@ -226,50 +242,41 @@ impl CheckSetup<'_> {
         }
         let shape0 = self.tube_shape(self.t0);
         for (obs, &eps_v) in self.obstacles.iter().zip(self.eps_v) {
-            let pr = self.predict(obs, eps_v);
-            if structures_only && pr.moving {
+            let whole = self.predict(obs, eps_v, None);
+            if structures_only && whole.moving {
                 continue;
             }
-            // Once the base stands, the pair closes at the obstacle's own speed: the larger of
-            // the two bounds the rate over the whole backup.
-            let rel_speed = if stops {
-                (pr.velocity - v_b).norm().max(pr.velocity.norm())
-            } else {
-                (pr.velocity - v_b).norm()
-            };
-            let tolerance = if pr.moving {
+            let tolerance = if whole.moving {
                 self.tolerance + self.moving_buffer
             } else {
                 self.tolerance + self.static_buffer
             };
+            let pieces = self.pieces_of(obs);
+            let rel = whole.closing(v_b, stops);
             for cap in self.capsules {
-                let rate = rel_speed + pr.eps_v + cap.drift;
                 // The walk need go no further than the earliest failure found so far.
                 let end = verdict.survival;
                 if end <= self.t0 {
                     break;
                 }
-                // Whole-horizon cull on the bounding spheres at t0.
-                let sphere_gap = pr.sphere_gap(cap, &(pr.velocity * self.t0));
-                let growth0 =
-                    pr.eps_v * self.t0 + pr.swerve(self.t0) + self.tube_at(cap.drift, shape0);
-                if sphere_gap
-                    - growth0
-                    - rate * (end - self.t0)
-                    - (pr.swerve(end) - pr.swerve(self.t0))
-                    >= tolerance
-                {
+                let pair = |pr: &Prediction, rel: Real| {
+                    self.pair(cap, obs, (pr, rel), tolerance, (v_b, stop), end, shape0)
+                };
+                let Some((mut t_fail, mut c_min)) = pair(&whole, rel) else {
                     continue;
+                };
+                if t_fail < end && pieces > 1 {
+                    // The whole segment's ball fails: each piece's own ball is smaller, and
+                    // the pair holds if every piece does.
+                    (t_fail, c_min) = (end, Real::INFINITY);
+                    for k in 0..pieces {
+                        let pr = self.predict(obs, eps_v, Some(k));
+                        if let Some((t, c)) = pair(&pr, pr.closing(v_b, stops)) {
+                            t_fail = t_fail.min(t);
+                            c_min = c_min.min(c);
+                        }
+                    }
                 }
-                let (t_fail, c_min) = self.walk(
-                    cap,
-                    obs,
-                    &pr,
-                    (tolerance, rate),
-                    (v_b, stop),
-                    end,
-                    (sphere_gap, growth0),
-                );
                 verdict.clearance = verdict.clearance.min(c_min);
                 if t_fail < verdict.survival {
                     verdict.survival = t_fail;
@@ -281,6 +288,50 @@ impl CheckSetup<'_> {
             }
         }
         verdict
+    }
+
+    /// One pair's walk under the prediction `pr` up to `end`: `None` when the bounding spheres
+    /// keep the clearance for the whole of it, else `(t_fail, c_min)` as [`walk`](Self::walk).
+    /// `rel_speed` bounds the pair's closing speed under `pr` ([`Prediction::closing`]).
+    #[allow(clippy::too_many_arguments)]
+    fn pair(
+        &self,
+        cap: &CapsuleSnapshot,
+        obs: &Obstacle,
+        (pr, rel_speed): (&Prediction, Real),
+        tolerance: Real,
+        (v_b, stop): (&Vector3, Real),
+        end: Real,
+        shape0: Real,
+    ) -> Option<(Real, Real)> {
+        let rate = rel_speed + pr.eps_v + cap.drift;
+        // Whole-horizon cull on the bounding spheres at t0.
+        let sphere_gap = pr.sphere_gap(cap, &(pr.velocity * self.t0));
+        let growth0 = pr.eps_v * self.t0 + pr.swerve(self.t0) + self.tube_at(cap.drift, shape0);
+        if sphere_gap - growth0 - rate * (end - self.t0) - (pr.swerve(end) - pr.swerve(self.t0))
+            >= tolerance
+        {
+            return None;
+        }
+        Some(self.walk(
+            cap,
+            obs,
+            pr,
+            (tolerance, rate),
+            (v_b, stop),
+            end,
+            (sphere_gap, growth0),
+        ))
+    }
+
+    /// How many pieces of the along-error segment the check predicts `obs` by (1 when it has
+    /// no such error).
+    fn pieces_of(&self, obs: &Obstacle) -> usize {
+        if self.along > 0.0 && obs.velocity.norm() > 0.0 {
+            self.pieces.max(1)
+        } else {
+            1
+        }
     }
 
     /// How deep and how long the backup at `v_b` stays inside the required clearance: the sum
@@ -317,21 +368,24 @@ impl CheckSetup<'_> {
                 worst = worst.max(out_x.hypot(out_y));
             }
             for (obs, &eps_v) in self.obstacles.iter().zip(self.eps_v) {
-                let pr = self.predict(obs, eps_v);
-                let offset = pr.velocity * t - v_b * (t - self.t0);
-                for cap in self.capsules {
-                    let growth = pr.eps_v * t + pr.swerve(t) + self.tube_at(cap.drift, shape);
-                    // The spheres' gap bounds the clearance from below: no shortfall beyond
-                    // what is already counted (for a structure, what it already holds).
-                    let counted = if pr.moving { worst } else { stuck_now };
-                    if pr.sphere_gap(cap, &offset) - growth >= -counted {
-                        continue;
-                    }
-                    let res = obs.closest_to_segment(&cap.a0, &cap.a1, &offset);
-                    let c = res.d2.sqrt() - cap.radius - pr.clear_r - growth;
-                    worst = worst.max(-c);
-                    if !pr.moving {
-                        stuck_now = stuck_now.max(-c);
+                let pieces = self.pieces_of(obs);
+                for piece in 0..pieces {
+                    let pr = self.predict(obs, eps_v, (pieces > 1).then_some(piece));
+                    let offset = pr.velocity * t - v_b * (t - self.t0);
+                    for cap in self.capsules {
+                        let growth = pr.eps_v * t + pr.swerve(t) + self.tube_at(cap.drift, shape);
+                        // The spheres' gap bounds the clearance from below: no shortfall beyond
+                        // what is already counted (for a structure, what it already holds).
+                        let counted = if pr.moving { worst } else { stuck_now };
+                        if pr.sphere_gap(cap, &offset) - growth >= -counted {
+                            continue;
+                        }
+                        let res = obs.closest_to_segment(&cap.a0, &cap.a1, &offset);
+                        let c = res.d2.sqrt() - cap.radius - pr.clear_r - growth;
+                        worst = worst.max(-c);
+                        if !pr.moving {
+                            stuck_now = stuck_now.max(-c);
+                        }
                     }
                 }
             }
@@ -341,12 +395,34 @@ impl CheckSetup<'_> {
         total * step
     }
 
-    /// What the check assumes of `obs` (velocity error bound `eps_v`): where it is predicted to
-    /// go and how far from it a capsule must stay ([`check`](Self::check) and
-    /// [`penetration`](Self::penetration) share it).
-    fn predict(&self, obs: &Obstacle, eps_v: Real) -> Prediction {
+    /// What the check assumes of `obs` (velocity error bound `eps_v` off the along-error
+    /// segment): where it is predicted to go and how far from it a capsule must stay
+    /// ([`check`](Self::check) and [`penetration`](Self::penetration) share it). `piece`
+    /// `Some(k)` predicts the `k`-th of [`pieces`](Self::pieces) pieces of the segment, `None`
+    /// the whole segment.
+    ///
+    /// The true velocity is `v = v_hat + delta u` (`u = v_hat / |v_hat|`, `|delta| <= A =
+    /// along |v_hat|`) plus an error within `eps_v`; the turn model redirects `turn |v|` of it,
+    /// and `|v| <= |v_hat| + A`. A piece of half-width `w` around `delta_k` is predicted at
+    /// `(1 - turn)(v_hat + delta_k u)`, within `eps_v + (1 - turn) w + turn (|v_hat| + A)`. The
+    /// whole segment (`w = A`, `delta = 0`) is the isotropic ball of radius `eps_v + A + turn
+    /// |v_hat|`, the prediction without an along-error.
+    fn predict(&self, obs: &Obstacle, eps_v: Real, piece: Option<usize>) -> Prediction {
         let (centre, bound) = obs.bounding_sphere();
         let speed = obs.velocity.norm();
+        let along = self.along * speed;
+        let (delta, width) = match piece {
+            Some(k) if along > 0.0 => {
+                let width = along / self.pieces.max(1) as Real;
+                (-along + (2 * k + 1) as Real * width, width)
+            }
+            _ => (0.0, along),
+        };
+        let velocity = if delta != 0.0 {
+            obs.velocity * (1.0 + delta / speed)
+        } else {
+            obs.velocity
+        };
         let accel = self.accel_scale * obs.accel_bound;
         // An obstacle that may accelerate is never a structure, even at the end of a stroke.
         let moving = speed > STATIC_SPEED || accel > 0.0;
@@ -361,8 +437,8 @@ impl CheckSetup<'_> {
         Prediction {
             centre,
             bound,
-            velocity: obs.velocity * (1.0 - self.turn),
-            eps_v: eps_v + self.turn * speed,
+            velocity: velocity * (1.0 - self.turn),
+            eps_v: eps_v + (1.0 - self.turn) * width + self.turn * (speed + along),
             accel,
             moving,
             clear_r: obs.radius() + obs.safe_distance + margin,
@@ -456,6 +532,18 @@ struct Prediction {
 }
 
 impl Prediction {
+    /// A bound on how fast the pair closes for the backup at `v_b`, which `stops` (stands
+    /// still before the horizon) or not: once the base stands the pair closes at the
+    /// obstacle's own speed, so the larger of the two bounds the rate over the whole backup.
+    fn closing(&self, v_b: &Vector3, stops: bool) -> Real {
+        let rel = (self.velocity - v_b).norm();
+        if stops {
+            rel.max(self.velocity.norm())
+        } else {
+            rel
+        }
+    }
+
     /// How far (m) the obstacle may leave the constant-velocity prediction by accelerating,
     /// by time `t`: `accel t² / 2`.
     fn swerve(&self, t: Real) -> Real {
@@ -605,6 +693,8 @@ mod tests {
             static_margin: 0.0,
             tube_gain: 0.0,
             turn: 0.0,
+            along: 0.0,
+            pieces: 1,
             accel_scale: 1.0,
             workspace: None,
         }
@@ -739,6 +829,101 @@ mod tests {
     fn with_the_acceleration_bound_verified_backups_survive_oscillating_obstacles() {
         // Without the bound, predicting the measured velocity does not cover an oscillation.
         assert_the_model_covers(oscillating_scenes);
+    }
+
+    /// Random scenes of one obstacle measured at `v_hat` by a sensor with a speed-gain error
+    /// (true velocity `v_hat (1 + delta)`, `|delta| <= e`, plus an error within `eps_abs` in
+    /// any direction) and one escape. Each is checked twice: with the error along the measured
+    /// velocity (`along = e`, split into `pieces`) and isotropically (`eps_v = eps_abs + e
+    /// |v_hat|`). For every backup the first verifies, 8 true motions: constant velocities on
+    /// the segment (its ends among them), or, when the scene's turn share is 1, ones that turn
+    /// once into any direction at most at the true speed. Returns (verified along, verified
+    /// isotropically, touched by a true motion); panics if a backup verified isotropically
+    /// fails along.
+    fn speed_gain_scenes(pieces: usize) -> (usize, usize, usize) {
+        let mut next = uniform(0x3c6e_f372_fe94_f82bu64);
+        let (mut along_ok, mut iso_ok, mut touched) = (0, 0, 0);
+        for _ in 0..400 {
+            let caps = leaning(0.2 * next());
+            let p = Point3::new(3.0 * next() - 1.5, 3.0 * next() - 1.5, 0.5);
+            let v_hat = Vector3::new(2.0 * next() - 1.0, 2.0 * next() - 1.0, 0.0) * 0.8;
+            let obs = [Obstacle::sphere(p, 0.1 + 0.2 * next(), v_hat).unwrap()];
+            let (e, eps_abs) = (0.7 * next(), 0.05 * next());
+            let turn = if next() < 0.7 { 0.0 } else { 1.0 };
+            let eps = [eps_abs];
+            let eps_iso = [eps_abs + e * v_hat.norm()];
+            let s = CheckSetup {
+                turn,
+                along: e,
+                pieces,
+                tube_gain: if next() < 0.5 { 0.0 } else { 10.0 },
+                ..setup(&caps, &obs, &eps)
+            };
+            let iso = CheckSetup {
+                along: 0.0,
+                pieces: 1,
+                eps_v: &eps_iso,
+                ..s
+            };
+            let v_b = random_escape(&mut next, 1.2);
+            let verified = s.verifies(&v_b);
+            if iso.verifies(&v_b) {
+                iso_ok += 1;
+                assert!(
+                    verified,
+                    "verified isotropically, not along: {v_b:?} {obs:?}"
+                );
+            }
+            if !verified {
+                continue;
+            }
+            along_ok += 1;
+            let hit = (0..8).any(|k| {
+                let delta = match k {
+                    0 => -e,
+                    1 => e,
+                    _ => e * (2.0 * next() - 1.0),
+                };
+                let angle = std::f64::consts::TAU * next();
+                let w = Vector3::new(angle.cos(), angle.sin(), 0.0) * eps_abs * next().sqrt();
+                let v_true = v_hat * (1.0 + delta) + w;
+                let (turn_at, after) = if turn > 0.0 {
+                    let a = std::f64::consts::TAU * next();
+                    let speed = v_true.norm() * next().sqrt();
+                    (
+                        next() * s.horizon,
+                        Vector3::new(a.cos(), a.sin(), 0.0) * speed,
+                    )
+                } else {
+                    (s.horizon, v_true)
+                };
+                let moving = Obstacle::sphere(p, obs[0].radius(), v_true).unwrap();
+                sampled_min_turning(&s, &v_b, &moving, (turn_at, after)) < -1e-9
+            });
+            touched += usize::from(hit);
+        }
+        (along_ok, iso_ok, touched)
+    }
+
+    #[test]
+    fn an_error_along_the_measured_velocity_verifies_more_and_never_touches() {
+        for pieces in [1, 4, 9] {
+            let (along, iso, touched) = speed_gain_scenes(pieces);
+            assert_eq!(
+                touched, 0,
+                "{pieces} pieces: {touched} of {along} verified were hit"
+            );
+            // The isotropic ball holds the segment: every piece count verifies what it does,
+            // one piece exactly that, more pieces more.
+            if pieces == 1 {
+                assert_eq!(along, iso);
+            } else {
+                assert!(
+                    along > iso && iso > 40,
+                    "{pieces} pieces: {along} against {iso}"
+                );
+            }
+        }
     }
 
     /// Brute force: the clearance at densely sampled times.

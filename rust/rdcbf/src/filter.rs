@@ -2,8 +2,8 @@
 //! turns a nominal command into the closest command that keeps every barrier.
 
 use crate::backup::{
-    escape_direction, escape_velocity, CapsuleSnapshot, CheckSetup, Verdict, BACKUP_FEEDBACK_GAIN,
-    ESCAPE_DIRECTIONS,
+    escape_direction, escape_velocity, CapsuleSnapshot, CheckSetup, Verdict, ALONG_PIECES,
+    BACKUP_FEEDBACK_GAIN, ESCAPE_DIRECTIONS,
 };
 use crate::barrier::{JointColumns, PhiTerms};
 use crate::error::{ensure_all_finite, ensure_positive, RdcbfError, Result};
@@ -952,13 +952,16 @@ fn backup_disturbance(
     }
 }
 
-/// Per obstacle, the velocity error bound `eps_v = eps_v_abs + eps_v_rel |v_hat|`.
+/// Per obstacle, the backup check's isotropic velocity error bound: `eps_v = eps_v_abs +
+/// eps_v_rel |v_hat|`, or `eps_v_abs` alone when `eps_v_along` puts the relative part on the
+/// measured velocity's line (`CheckSetup::along`).
 fn fill_eps_v(p: &FilterParams, obstacles: &[Obstacle], out: &mut Vec<Real>) {
     out.clear();
+    let rel = if p.eps_v_along { 0.0 } else { p.eps_v_rel };
     out.extend(
         obstacles
             .iter()
-            .map(|o| p.eps_v_abs + p.eps_v_rel * o.velocity.norm()),
+            .map(|o| p.eps_v_abs + rel * o.velocity.norm()),
     );
 }
 
@@ -988,6 +991,8 @@ fn search_from_now<'a>(
         static_margin: p.margin * (1.0 - p.backup_band_share),
         tube_gain: BACKUP_FEEDBACK_GAIN,
         turn: p.backup_turn,
+        along: if p.eps_v_along { p.eps_v_rel } else { 0.0 },
+        pieces: ALONG_PIECES,
         accel_scale: p.backup_accel_scale,
         workspace,
     }

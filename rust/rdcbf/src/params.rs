@@ -155,6 +155,14 @@ pub struct FilterParams {
     pub eps_v_abs: Real,
     /// Velocity error bound relative to the measured speed: `eps_v = abs + rel |v_hat|`.
     pub eps_v_rel: Real,
+    /// Whether the relative part of the velocity error lies along the measured velocity (a
+    /// speed-gain error of the sensor, `v_hat = s v + b + noise` with a scalar `s`, as in
+    /// safe_env's measurement model): the true velocity is then within `eps_v_rel |v_hat|` of
+    /// `v_hat` on the line through it, and within `eps_v_abs` of that segment. The backup
+    /// check predicts that segment (module [`crate::backup`], `CheckSetup::along`); the QP's
+    /// rows keep the isotropic bound `eps_v` of the paper's theorem either way. `false` (the
+    /// default) assumes an error in any direction.
+    pub eps_v_along: bool,
     /// Prediction time `T` (s) of the dynamic safety function: obstacles are evaluated at
     /// `p + T v_hat`.
     pub horizon: Real,
@@ -236,6 +244,7 @@ impl Default for FilterParams {
             omega1: 2.0,
             eps_v_abs: 0.02,
             eps_v_rel: 0.7,
+            eps_v_along: false,
             horizon: 0.1,
             robot_horizon: 0.0,
             margin: 0.03,
@@ -401,7 +410,7 @@ impl FilterParams {
 pub enum ParamValue<'a> {
     /// A number (every `Real` field).
     Real(Real),
-    /// A switch (`self_collision`, `floor`, `joint_limits`).
+    /// A switch (`self_collision`, `floor`, `joint_limits`, `eps_v_along`).
     Bool(bool),
     /// A mode by name (`variant`, `feasibility`).
     Name(&'a str),
@@ -439,7 +448,7 @@ macro_rules! real_fields {
 }
 macro_rules! bool_fields {
     ($mac:ident) => {
-        $mac!(self_collision, floor, joint_limits)
+        $mac!(self_collision, floor, joint_limits, eps_v_along)
     };
 }
 

@@ -160,7 +160,7 @@ fn valid_params() -> impl Strategy<Value = FilterParams> {
         prop::sample::select(Variant::ALL.to_vec()),
         (0.5..10.0f64, 0.0..0.5f64, 0.0..0.3f64, 0.05..1.5f64),
         (0.0..2.0f64, 0.0..4.0f64, 0.0..0.1f64, 0.0..1.0f64),
-        (any::<bool>(), any::<bool>(), any::<bool>()),
+        (any::<bool>(), any::<bool>(), any::<bool>(), any::<bool>()),
         prop::sample::select(Feasibility::ALL.to_vec()),
     )
         .prop_map(
@@ -185,6 +185,7 @@ fn valid_params() -> impl Strategy<Value = FilterParams> {
                     self_collision: flags.0,
                     floor: flags.1,
                     joint_limits: flags.2,
+                    eps_v_along: flags.3,
                     // alpha, mu and beta chosen to satisfy the theorem for these gammas.
                     alpha: 50.0,
                     mu: 40.0,
@@ -208,7 +209,7 @@ fn any_params() -> impl Strategy<Value = FilterParams> {
     (
         prop::sample::select(Variant::ALL.to_vec()),
         prop::collection::vec(value(), 24),
-        (any::<bool>(), any::<bool>(), any::<bool>()),
+        (any::<bool>(), any::<bool>(), any::<bool>(), any::<bool>()),
         prop::sample::select(Feasibility::ALL.to_vec()),
     )
         .prop_map(|(variant, v, flags, feasibility)| FilterParams {
@@ -241,6 +242,7 @@ fn any_params() -> impl Strategy<Value = FilterParams> {
             self_collision: flags.0,
             floor: flags.1,
             joint_limits: flags.2,
+            eps_v_along: flags.3,
         })
 }
 
