@@ -45,6 +45,7 @@ from safe_env.filter import (
     make_filter,
     make_params,
     obstacles_from_states,
+    turn_shares,
 )
 from safe_env.scenario import Scenario
 
@@ -136,13 +137,18 @@ class ShieldStats:
         self.core_us.clear()
 
 
-def uncertainty_bounds(scenario: Scenario) -> dict[str, float]:
+def uncertainty_bounds(scenario: Scenario) -> dict[str, float | bool]:
     """The theorem's known bounds for a scenario: ``omega0 >= |d|``, ``omega1 >= |d'|``
     (sine: ``|A|`` and ``|2 pi f A|``; step and noise: ``omega0`` only) and the velocity
-    error ``|v_hat - v| <= eps_v_abs + eps_v_rel |v_hat|`` for ``v_hat = s v + b + noise``
-    (``eps_v_rel = |1 - s| / s``, ``eps_v_abs = |b| + 3 std``)."""
+    error of the env's measurement ``v_hat = s v + b + noise``.
+
+    From ``v = (v_hat - b - noise) / s``: ``v - v_hat = (1/s - 1) v_hat - (b + noise) / s``,
+    a part along ``v_hat`` of length ``eps_v_rel |v_hat|`` (``eps_v_rel = |1 - s| / s``) and a
+    part in any direction of length at most ``eps_v_abs = (|b| + 3 sqrt(3) std) / s`` (every
+    component of the noise within 3 std). So ``eps_v_along`` is true: the backup check may
+    predict the first part on the measured velocity's line (``FilterParams.eps_v_along``)."""
     d = scenario.disturbance
-    bounds: dict[str, float] = {}
+    bounds: dict[str, float | bool] = {}
     amp = np.abs(np.asarray(d.amplitude, dtype=float))
     if d.type == "none":
         bounds.update(omega0=0.0, omega1=0.0)
@@ -156,9 +162,15 @@ def uncertainty_bounds(scenario: Scenario) -> dict[str, float]:
     else:  # noise: a 3-sigma bound
         bounds.update(omega0=float(3.0 * np.linalg.norm(amp)))
     vm = scenario.velocity_measurement
+    spread = float(np.linalg.norm(vm.bias) + 3.0 * np.sqrt(3.0) * vm.noise)
     if vm.scale > 0.0:
-        bounds["eps_v_rel"] = abs(1.0 - vm.scale) / vm.scale
-    bounds["eps_v_abs"] = float(np.linalg.norm(vm.bias) + 3.0 * vm.noise)
+        bounds.update(
+            eps_v_rel=abs(1.0 - vm.scale) / vm.scale,
+            eps_v_abs=spread / vm.scale,
+            eps_v_along=True,
+        )
+    else:  # the measurement holds no velocity: the filter's eps_v_rel stays
+        bounds["eps_v_abs"] = spread
     return bounds
 
 
@@ -251,8 +263,10 @@ class Shield:
         self.filter = make_filter(env.robot_description, self.params, workspace)
         self.stats = ShieldStats()
         # Per obstacle of the scenario, the acceleration bound (m/s²) the backup check is told
-        # (`Motion.acceleration_bound`), set by `sync`.
+        # (`Motion.acceleration_bound`) and the share of its speed it may turn with at any time
+        # (`Motion.turn_share`), set by `sync`.
         self.accel_bounds: list[float] = []
+        self.turns: list[float] = []
 
     def _params_for(self, scenario: Scenario) -> dict[str, Any]:
         """The scenario's uncertainty bounds, overridden by the caller's ``shield_params``."""
@@ -272,10 +286,14 @@ class Shield:
         self.filter.reset()
         # Shapes are set once per episode; every step only moves them (update_obstacles).
         # What the shield is told of how fast each obstacle may change its velocity (an
-        # oscillation's |A| omega²; 0 for constant velocities and structures), never its path.
+        # oscillation's |A| omega²; 0 for constant velocities and structures) and whether it
+        # may turn at any time (a waypoint path's corners: share 1), never its path.
         self.accel_bounds = acceleration_bounds(env.scenario)
+        self.turns = turn_shares(env.scenario)
         self.filter.set_obstacles(
-            obstacles_from_states(env.measured_obstacles(), self.exact_cuboids, self.accel_bounds)
+            obstacles_from_states(
+                env.measured_obstacles(), self.exact_cuboids, self.accel_bounds, self.turns
+            )
         )
 
     def filter_velocity(

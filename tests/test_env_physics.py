@@ -208,6 +208,62 @@ def test_velocity_measurement_bias_and_noise_are_seeded():
     np.testing.assert_allclose(v1.std(axis=0), [0.2, 0.2, 0.2], rtol=0.2)
 
 
+@pytest.mark.parametrize(
+    ("measurement", "noisy"),
+    [
+        ({"scale": 0.6, "bias": [0.08, -0.05, 0.0]}, False),
+        ({"scale": 1.4, "bias": [0.0, 0.05, 0.02], "noise": 0.03}, True),
+        ({"scale": 0.75, "noise": 0.05}, True),
+    ],
+)
+def test_the_shields_velocity_error_bounds_hold_for_the_envs_measurements(measurement, noisy):
+    """``uncertainty_bounds`` against the env's own measurements: the error off the measured
+    velocity's line is within ``eps_v_abs`` and the whole error within ``eps_v_abs +
+    eps_v_rel |v_hat|`` at every step without noise; with noise (a 3-sigma bound per
+    component, exceeded by about 0.8 % of the samples) at nearly every step."""
+    from safe_env.shield import uncertainty_bounds
+
+    motions = [{"velocity": [0.6, 0.3, 0.0]}, {"velocity": [-0.2, 0.0, 0.4]}]
+    balls = [
+        {
+            "name": f"b{k}",
+            "type": "sphere",
+            "radius": 0.1,
+            "position": [3.0, 3.0 * k - 3, 0.5],
+            "motion": m,
+        }
+        for k, m in enumerate(motions)
+    ]
+    env = MobileManipulatorEnv(scenario=_scenario(balls, velocity_measurement=measurement))
+    try:
+        bounds = uncertainty_bounds(env.scenario)
+        assert bounds["eps_v_along"] is True
+        env.reset(seed=3)
+        off_line, whole, samples = 0, 0, 0
+        for _ in range(300):
+            env.step(np.zeros(8))
+            for o in env.measured_obstacles():
+                v_hat, err = o.velocity, o.true_velocity - o.velocity
+                u = v_hat / np.linalg.norm(v_hat)
+                across = np.linalg.norm(err - (err @ u) * u)
+                along = abs(err @ u)
+                off_line += across > bounds["eps_v_abs"] + 1e-12
+                whole += np.linalg.norm(err) > (
+                    bounds["eps_v_abs"] + bounds["eps_v_rel"] * np.linalg.norm(v_hat) + 1e-12
+                )
+                # The along part: the gain error's share, within the bound's relative part
+                # plus the isotropic part.
+                assert (
+                    along
+                    <= bounds["eps_v_rel"] * np.linalg.norm(v_hat) + bounds["eps_v_abs"] + 1e-12
+                )
+                samples += 1
+    finally:
+        env.close()
+    limit = 0.02 * samples if noisy else 0
+    assert off_line <= limit and whole <= limit, (off_line, whole, samples)
+
+
 def test_robot_state_and_velocity_scaling_hooks():
     env = gymnasium.make(A_ID).unwrapped
     try:

@@ -137,6 +137,8 @@ def test_bounds_come_from_the_scenario_and_params_override_them():
         assert shield.shield_params.omega0 == pytest.approx(bounds["omega0"])
         assert bounds["eps_v_rel"] == pytest.approx(0.4 / 0.6)
         assert shield.shield_params.eps_v_rel == 0.9
+        # The env's measurement is a scalar gain: the error lies on the measured line.
+        assert bounds["eps_v_along"] is True and shield.shield_params.eps_v_along
     finally:
         env.close()
 

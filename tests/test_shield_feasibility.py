@@ -254,8 +254,10 @@ def test_unverified_steps_are_the_steps_no_escape_was_verified_for():
 def test_explain_escapes_names_what_closed_every_way_out_and_changes_nothing():
     """At the step of ``gen-hard-pincer-2748`` (held out) where no escape verified from now,
     the shield's explanation says so and names a mover for each; asking changes no command
-    (an episode replayed while asking at every step gives the same steps)."""
-    task = sb.EpisodeTask(0, "hard", 2748, sb.parse_variant("rdcbf"))
+    (an episode replayed while asking at every step gives the same steps). With the isotropic
+    velocity error: the default's speed-gain model (``eps_v_along``) verifies an escape at
+    every one of these steps."""
+    task = sb.EpisodeTask(0, "hard", 2748, sb.parse_variant("rdcbf:eps_v_along=false"))
     scenario = sb.scenario_of(task)
     _, plain = sb.run_scenario(task, scenario, keep_steps=True)
     asked_at = range(1, 200)

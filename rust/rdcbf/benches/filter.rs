@@ -12,6 +12,8 @@
 //! - `clarabel`: `ClarabelQp::solve` on the same QPs;
 //! - `step`: `Filter::step` (observer, constraints, QP, backup check, report) with the default
 //!   parameters (the feasibility-preserving shield, `feasibility = backup`);
+//! - `step_along`: the same with `eps_v_along` (the velocity error on the measured velocity's
+//!   line, what the Python shield sets for the env's measurement model), in the same run;
 //! - `step_paper`: the same with the paper's filter (`feasibility = none`), in the same run;
 //! - `step_short`: the same with the default of before 2026-12-17 (`backup_horizon = 0.6`,
 //!   `backup_stop_share = 0`, `backup_band_share = 1`), in the same run.
@@ -182,8 +184,15 @@ fn bench_scenario<M: Measurement>(c: &mut Criterion<M>, rec: &Recording) {
         backup_band_share: 1.0,
         ..rec.params
     };
+    // The Python shield's default for the env's measurement model (`uncertainty_bounds`):
+    // the velocity error on the measured velocity's line.
+    let along = FilterParams {
+        eps_v_along: true,
+        ..rec.params
+    };
     for (name, params) in [
         ("step", rec.params),
+        ("step_along", along),
         ("step_paper", paper),
         ("step_short", short),
     ] {
