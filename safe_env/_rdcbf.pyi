@@ -90,6 +90,7 @@ class FilterParams:
     backup_margin: float
     backup_buffer: float
     backup_turn: float
+    backup_path_turn: float
     backup_stop_share: float
     backup_band_share: float
     backup_accel_scale: float

@@ -27,6 +27,7 @@ __all__ = [
     "obstacle_from_state",
     "robot_model",
     "self_collision_pairs",
+    "turn_shares",
 ]
 
 #: The shield variants, in the paper's order.
@@ -132,24 +133,25 @@ def make_filter(
 
 
 def obstacle_from_state(
-    state: ObstacleState, exact_cuboids: bool = False, accel_bound: float = 0.0
+    state: ObstacleState, exact_cuboids: bool = False, accel_bound: float = 0.0, turn: float = 0.0
 ) -> _rdcbf.Obstacle:
     """The filter's obstacle for one measured obstacle state (measured velocity), with the
-    bound on its acceleration the backup check assumes (m/s², 0: it keeps its velocity)."""
+    bound on its acceleration the backup check assumes (m/s², 0: it keeps its velocity) and
+    the share of its speed it may turn with at any time (1: a path's corners)."""
     v = [float(x) for x in state.velocity]
     c = [float(x) for x in state.position]
-    a_max = float(accel_bound)
+    known = {"accel_bound": float(accel_bound), "turn": float(turn)}
     if state.type == "sphere":
-        return _rdcbf.Obstacle.sphere(c, state.radius, v, accel_bound=a_max)
+        return _rdcbf.Obstacle.sphere(c, state.radius, v, **known)
     if state.type == "capsule":
         axis = np.asarray(state.rotation)[:, 2] * state.half_height
         a = (np.asarray(state.position) - axis).tolist()
         b = (np.asarray(state.position) + axis).tolist()
-        return _rdcbf.Obstacle.capsule(a, b, state.radius, v, accel_bound=a_max)
+        return _rdcbf.Obstacle.capsule(a, b, state.radius, v, **known)
     if state.type == "box":
         size = [float(x) for x in state.size]
         rotation = np.asarray(state.rotation)
-        return _rdcbf.Obstacle.cuboid(c, rotation, size, v, exact=exact_cuboids, accel_bound=a_max)
+        return _rdcbf.Obstacle.cuboid(c, rotation, size, v, exact=exact_cuboids, **known)
     raise InvalidInputError(f"obstacle {state.name!r} has unknown type {state.type!r}")
 
 
@@ -159,17 +161,30 @@ def acceleration_bounds(scenario: Scenario) -> list[float]:
     return [o.motion.acceleration_bound(scenario.obstacle_speed) for o in scenario.obstacles]
 
 
+def turn_shares(scenario: Scenario) -> list[float]:
+    """Per obstacle of ``scenario``, in its order, the share of its speed it may turn with at
+    any time that the backup check is told: ``Motion.turn_share`` (1 for a waypoint path)."""
+    return [o.motion.turn_share() for o in scenario.obstacles]
+
+
 def obstacles_from_states(
     states: Iterable[ObstacleState],
     exact_cuboids: bool = False,
     accel_bounds: Iterable[float] | None = None,
+    turns: Iterable[float] | None = None,
 ) -> list[_rdcbf.Obstacle]:
-    """:func:`obstacle_from_state` for each state, with ``accel_bounds`` (one per state, in
-    order; none: 0 for every one)."""
+    """:func:`obstacle_from_state` for each state, with ``accel_bounds`` and ``turns`` (one
+    per state each, in order; none: 0 for every one)."""
     states = list(states)
-    bounds = [0.0] * len(states) if accel_bounds is None else [float(a) for a in accel_bounds]
-    if len(bounds) != len(states):
-        raise InvalidInputError(
-            f"accel_bounds has {len(bounds)} values for {len(states)} obstacle states"
-        )
-    return [obstacle_from_state(s, exact_cuboids, a) for s, a in zip(states, bounds, strict=True)]
+    per_state = []
+    for name, given in (("accel_bounds", accel_bounds), ("turns", turns)):
+        values = [0.0] * len(states) if given is None else [float(a) for a in given]
+        if len(values) != len(states):
+            raise InvalidInputError(
+                f"{name} has {len(values)} values for {len(states)} obstacle states"
+            )
+        per_state.append(values)
+    return [
+        obstacle_from_state(s, exact_cuboids, a, k)
+        for s, a, k in zip(states, *per_state, strict=True)
+    ]

@@ -151,12 +151,21 @@ class Motion:
             return 0.0
         return 2.0 * math.pi * float(obstacle_speed) / float(self.period)
 
+    def turn_share(self) -> float:
+        """How much of its speed this motion may turn with at any time, as the shield is told
+        it: 1 for a waypoint path (it turns at a corner, or reverses at a ping-pong end,
+        instantly, which no acceleration bound describes: only the share 1, every direction at
+        the path's speed, contains such a turn), 0 for the others (a constant velocity keeps
+        it; an oscillation is described by its acceleration bound). The backup check uses the
+        larger of this and ``backup_turn`` (docs/architecture.md §6)."""
+        return 1.0 if self.kind == "waypoints" else 0.0
+
     def acceleration_bound(self, obstacle_speed: float = 1.0) -> float:
         """The largest acceleration (m/s²) of this motion at the speed scale
         ``obstacle_speed``: ``|A| (2 pi s / T)²`` for an oscillation, 0 for standing still and
         for a constant velocity. A waypoint path turns at its corners instantly, which no finite
-        bound describes: 0 here, and the backup check's turn model (``backup_turn``) stands in
-        for it. What the shield is told of each obstacle (docs/architecture.md §6)."""
+        bound describes: 0 here, and its :meth:`turn_share` of 1 describes it instead. What the
+        shield is told of each obstacle (docs/architecture.md §6)."""
         omega = self.angular_frequency(obstacle_speed)
         return float(np.linalg.norm(self.amplitude)) * omega * omega
 

@@ -18,6 +18,7 @@ from safe_env.filter import (
     make_filter,
     make_params,
     obstacles_from_states,
+    turn_shares,
 )
 
 RANDOM_ID = "safe_env/MobileManipulatorRandom-v0"
@@ -138,3 +139,39 @@ def test_an_escape_past_a_plate_about_to_swing_back_verifies_only_without_the_bo
     assert (1.0, 0.0) in verified[0.0] and (1.0, 0.0) not in verified[1.0]
     assert (1.0, -1.0) in verified[1.0]
     assert verified[1.0] < verified[0.0]
+
+
+def test_the_shield_tells_the_check_which_obstacles_turn_at_corners():
+    """A waypoint path turns (or, ping-pong, reverses) instantly at its corners: the shield
+    tells the check its turn share 1 (``Motion.turn_share``), and 0 for every other motion.
+    Scenario B's movers follow square paths; its structures and plates do not."""
+    env = gymnasium.make("safe_env/MobileManipulatorClutter-v0", shield="rdcbf")
+    try:
+        env.reset(seed=0)
+        scenario = env.unwrapped.scenario
+        core = env.get_wrapper_attr("core")
+        expected = turn_shares(scenario)
+        assert core.turns == expected
+        kinds = [o.motion.kind for o in scenario.obstacles]
+        assert expected == [1.0 if k == "waypoints" else 0.0 for k in kinds]
+        assert "waypoints" in kinds and any(k != "waypoints" for k in kinds)
+        native = obstacles_from_states(env.unwrapped.measured_obstacles(), False, None, expected)
+        assert [o.turn for o in native] == expected
+    finally:
+        env.close()
+
+
+def test_obstacle_turn_is_validated_and_survives_pickling():
+    for o in (
+        _rdcbf.Obstacle.sphere([1, 0, 0.5], 0.2, [0.3, 0, 0], turn=1.0),
+        _rdcbf.Obstacle.capsule([0, 0, 0], [0, 0, 1], 0.1, turn=0.5),
+        _rdcbf.Obstacle.cuboid([0, 0, 0.5], np.eye(3), [0.4, 0.2, 0.05], turn=0.25),
+        _rdcbf.Obstacle.plate([0, 0, 1], [[1, 0, 0], [0, 1, 0]], [0.5, 0.3], turn=1.0),
+    ):
+        assert pickle.loads(pickle.dumps(o)).turn == o.turn > 0.0
+    assert _rdcbf.Obstacle.sphere([1, 0, 0.5], 0.2).turn == 0.0
+    for bad in (-0.1, 1.5, math.nan):
+        with pytest.raises(safe_env.InvalidInputError, match="turn"):
+            _rdcbf.Obstacle.sphere([1, 0, 0.5], 0.2, turn=bad)
+    with pytest.raises(safe_env.InvalidInputError, match="turns has 1 values for 0"):
+        obstacles_from_states([], False, None, [1.0])

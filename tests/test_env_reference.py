@@ -25,7 +25,13 @@ from safe_env.envs.mobile_manipulator_v0 import (
     ROBOT_OBS_SIZE,
     MobileManipulatorEnv,
 )
-from safe_env.filter import acceleration_bounds, make_filter, make_params, obstacles_from_states
+from safe_env.filter import (
+    acceleration_bounds,
+    make_filter,
+    make_params,
+    obstacles_from_states,
+    turn_shares,
+)
 from safe_env.planners import GoalPlanner
 from safe_env.shield import uncertainty_bounds
 
@@ -165,8 +171,8 @@ class _ReferenceShield:
         u_nom = lo + 0.5 * (np.clip(np.asarray(action, dtype=np.float64), -1, 1) + 1) * (hi - lo)
         q = np.array([env.data.qpos[i] for i in env.robot_description.qpos_adr])
         qdot = np.array([env.data.qvel[i] for i in env.robot_description.qvel_adr])
-        bounds = acceleration_bounds(env.scenario)
-        states = obstacles_from_states(env.measured_obstacles(), False, bounds)
+        bounds, turns = acceleration_bounds(env.scenario), turn_shares(env.scenario)
+        states = obstacles_from_states(env.measured_obstacles(), False, bounds, turns)
         u_safe, _ = self.filter.step(q, qdot, u_nom, env.control_dt, obstacles=states)
         safe = np.clip(2.0 * (np.asarray(u_safe) - lo) / (hi - lo) - 1.0, -1.0, 1.0)
         return safe.astype(np.float32), np.asarray(u_safe)

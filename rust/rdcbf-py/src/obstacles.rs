@@ -42,13 +42,14 @@ pub struct PyObstacle {
 impl PyObstacle {
     /// A sphere.
     #[staticmethod]
-    #[pyo3(signature = (center, radius, velocity = [0.0; 3], safe_distance = 0.0, accel_bound = 0.0))]
+    #[pyo3(signature = (center, radius, velocity = [0.0; 3], safe_distance = 0.0, accel_bound = 0.0, turn = 0.0))]
     fn sphere(
         center: [f64; 3],
         radius: f64,
         velocity: [f64; 3],
         safe_distance: f64,
         accel_bound: f64,
+        turn: f64,
     ) -> PyResult<Self> {
         let o = Obstacle::sphere(
             Point3::from(finite3("center", center)?),
@@ -57,13 +58,14 @@ impl PyObstacle {
         )
         .and_then(|o| o.with_safe_distance(safe_distance))
         .and_then(|o| o.with_accel_bound(accel_bound))
+        .and_then(|o| o.with_turn(turn))
         .map_err(to_py)?;
         Ok(Self { inner: o })
     }
 
     /// A capsule with axis `a`-`b` (a cylinder is handed over as the capsule containing it).
     #[staticmethod]
-    #[pyo3(signature = (a, b, radius, velocity = [0.0; 3], safe_distance = 0.0, accel_bound = 0.0))]
+    #[pyo3(signature = (a, b, radius, velocity = [0.0; 3], safe_distance = 0.0, accel_bound = 0.0, turn = 0.0))]
     fn capsule(
         a: [f64; 3],
         b: [f64; 3],
@@ -71,6 +73,7 @@ impl PyObstacle {
         velocity: [f64; 3],
         safe_distance: f64,
         accel_bound: f64,
+        turn: f64,
     ) -> PyResult<Self> {
         let o = Obstacle::capsule(
             Point3::from(finite3("a", a)?),
@@ -80,6 +83,7 @@ impl PyObstacle {
         )
         .and_then(|o| o.with_safe_distance(safe_distance))
         .and_then(|o| o.with_accel_bound(accel_bound))
+        .and_then(|o| o.with_turn(turn))
         .map_err(to_py)?;
         Ok(Self { inner: o })
     }
@@ -87,7 +91,8 @@ impl PyObstacle {
     /// A solid box: `world = center + rotation @ local`, `|local| <= half_extents`;
     /// `exact=False` measures through the paper's bounding box.
     #[staticmethod]
-    #[pyo3(signature = (center, rotation, half_extents, velocity = [0.0; 3], exact = false, safe_distance = 0.0, accel_bound = 0.0))]
+    #[allow(clippy::too_many_arguments)]
+    #[pyo3(signature = (center, rotation, half_extents, velocity = [0.0; 3], exact = false, safe_distance = 0.0, accel_bound = 0.0, turn = 0.0))]
     fn cuboid(
         center: [f64; 3],
         rotation: PyArrayLike2<'_, f64, AllowTypeChange>,
@@ -96,6 +101,7 @@ impl PyObstacle {
         exact: bool,
         safe_distance: f64,
         accel_bound: f64,
+        turn: f64,
     ) -> PyResult<Self> {
         let model = if exact {
             CuboidModel::Exact
@@ -111,13 +117,14 @@ impl PyObstacle {
         )
         .and_then(|o| o.with_safe_distance(safe_distance))
         .and_then(|o| o.with_accel_bound(accel_bound))
+        .and_then(|o| o.with_turn(turn))
         .map_err(to_py)?;
         Ok(Self { inner: o })
     }
 
     /// A flat plate: the rectangle `center + s axes[0] + t axes[1]`, `|s|, |t| <= half_sizes`.
     #[staticmethod]
-    #[pyo3(signature = (center, axes, half_sizes, velocity = [0.0; 3], safe_distance = 0.0, accel_bound = 0.0))]
+    #[pyo3(signature = (center, axes, half_sizes, velocity = [0.0; 3], safe_distance = 0.0, accel_bound = 0.0, turn = 0.0))]
     fn plate(
         center: [f64; 3],
         axes: [[f64; 3]; 2],
@@ -125,6 +132,7 @@ impl PyObstacle {
         velocity: [f64; 3],
         safe_distance: f64,
         accel_bound: f64,
+        turn: f64,
     ) -> PyResult<Self> {
         let o = Obstacle::plate(
             Point3::from(center),
@@ -134,6 +142,7 @@ impl PyObstacle {
         )
         .and_then(|o| o.with_safe_distance(safe_distance))
         .and_then(|o| o.with_accel_bound(accel_bound))
+        .and_then(|o| o.with_turn(turn))
         .map_err(to_py)?;
         Ok(Self { inner: o })
     }
@@ -168,6 +177,13 @@ impl PyObstacle {
         self.inner.accel_bound
     }
 
+    /// How much of its speed the obstacle may turn with at any time (1: a path's corners), which
+    /// the backup check assumes on top of `backup_turn`.
+    #[getter]
+    fn turn(&self) -> f64 {
+        self.inner.turn
+    }
+
     /// The radius added to the core distance (r_e for a bounding-box cuboid).
     #[getter]
     fn radius(&self) -> f64 {
@@ -190,6 +206,7 @@ impl PyObstacle {
         let v: [f64; 3] = o.velocity.into();
         let sd = o.safe_distance;
         let acc = o.accel_bound;
+        let turn = o.turn;
         let (ctor, args) = match o.shape {
             Shape::Sphere { center, radius } => (
                 "sphere",
@@ -203,6 +220,7 @@ impl PyObstacle {
                         v.into_pyobject(py)?.into_any(),
                         sd.into_pyobject(py)?.into_any(),
                         acc.into_pyobject(py)?.into_any(),
+                        turn.into_pyobject(py)?.into_any(),
                     ],
                 )?,
             ),
@@ -217,6 +235,7 @@ impl PyObstacle {
                         v.into_pyobject(py)?.into_any(),
                         sd.into_pyobject(py)?.into_any(),
                         acc.into_pyobject(py)?.into_any(),
+                        turn.into_pyobject(py)?.into_any(),
                     ],
                 )?,
             ),
@@ -246,6 +265,7 @@ impl PyObstacle {
                                 .into_any(),
                             sd.into_pyobject(py)?.into_any(),
                             acc.into_pyobject(py)?.into_any(),
+                            turn.into_pyobject(py)?.into_any(),
                         ],
                     )?,
                 )
@@ -268,6 +288,7 @@ impl PyObstacle {
                         v.into_pyobject(py)?.into_any(),
                         sd.into_pyobject(py)?.into_any(),
                         acc.into_pyobject(py)?.into_any(),
+                        turn.into_pyobject(py)?.into_any(),
                     ],
                 )?,
             ),

@@ -142,6 +142,9 @@ pub struct CheckSetup<'a> {
     /// any direction (an obstacle that turns, reverses or oscillates). Every value contains
     /// the constant-velocity prediction's set.
     pub turn: Real,
+    /// How much of each obstacle's own turn share ([`Obstacle::turn`]) the check assumes: the
+    /// obstacle turns with the larger of `turn` and `path_turn * obs.turn`.
+    pub path_turn: Real,
     /// The part of each obstacle's velocity error that lies along its measured velocity,
     /// relative to the measured speed (a speed-gain error of the sensor: `v_hat = s v`, as in
     /// safe_env's measurement model). The true velocity is then within `along |v_hat|` of
@@ -325,9 +328,11 @@ impl CheckSetup<'_> {
     }
 
     /// How many pieces of the along-error segment the check predicts `obs` by (1 when it has
-    /// no such error).
+    /// no such error, or when it may turn with all of its speed: every piece is then the
+    /// same ball around its position now).
     fn pieces_of(&self, obs: &Obstacle) -> usize {
-        if self.along > 0.0 && obs.velocity.norm() > 0.0 {
+        let turn = self.turn.max(self.path_turn * obs.turn);
+        if self.along > 0.0 && obs.velocity.norm() > 0.0 && turn < 1.0 {
             self.pieces.max(1)
         } else {
             1
@@ -411,6 +416,8 @@ impl CheckSetup<'_> {
         let (centre, bound) = obs.bounding_sphere();
         let speed = obs.velocity.norm();
         let along = self.along * speed;
+        // An obstacle told it may turn (a path's corners) turns with at least its own share.
+        let turn = self.turn.max(self.path_turn * obs.turn);
         let (delta, width) = match piece {
             Some(k) if along > 0.0 => {
                 let width = along / self.pieces.max(1) as Real;
@@ -437,8 +444,8 @@ impl CheckSetup<'_> {
         Prediction {
             centre,
             bound,
-            velocity: velocity * (1.0 - self.turn),
-            eps_v: eps_v + (1.0 - self.turn) * width + self.turn * (speed + along),
+            velocity: velocity * (1.0 - turn),
+            eps_v: eps_v + (1.0 - turn) * width + turn * (speed + along),
             accel,
             moving,
             clear_r: obs.radius() + obs.safe_distance + margin,
@@ -693,6 +700,7 @@ mod tests {
             static_margin: 0.0,
             tube_gain: 0.0,
             turn: 0.0,
+            path_turn: 1.0,
             along: 0.0,
             pieces: 1,
             accel_scale: 1.0,
@@ -781,6 +789,42 @@ mod tests {
     fn with_full_turn_verified_backups_survive_obstacles_that_turn() {
         // With turn = 0 the constant-velocity prediction does not cover obstacles that turn.
         assert_the_model_covers(turning_scenes);
+    }
+
+    #[test]
+    fn an_obstacle_told_it_turns_is_predicted_with_its_own_share() {
+        // The check with the filter's share `turn` on every obstacle and the one with the share
+        // on the obstacle alone (times `path_turn`) are the same check, to the bit.
+        let mut next = uniform(0x2545_f491_4f6c_dd1d);
+        for _ in 0..300 {
+            let caps = leaning(0.2 * next());
+            let p = Point3::new(3.0 * next() - 1.5, 3.0 * next() - 1.5, 0.5);
+            let v = Vector3::new(2.0 * next() - 1.0, 2.0 * next() - 1.0, 0.0) * 0.9;
+            let plain = Obstacle::sphere(p, 0.1 + 0.2 * next(), v).unwrap();
+            let share = next();
+            let told = [plain.with_turn(share).unwrap()];
+            let plain = [plain];
+            let eps = [0.1 * next()];
+            let v_b = random_escape(&mut next, 1.2);
+            let base = setup(&caps, &plain, &eps);
+            for (path_turn, expected) in [(1.0, share), (0.5, 0.5 * share), (0.0, 0.0)] {
+                let by_filter = CheckSetup {
+                    turn: expected,
+                    ..base
+                };
+                let by_obstacle = CheckSetup {
+                    obstacles: &told,
+                    path_turn,
+                    ..base
+                };
+                let (a, b) = (by_filter.check(&v_b, -1.0), by_obstacle.check(&v_b, -1.0));
+                assert_eq!(a, b, "share {share}, path_turn {path_turn}");
+            }
+        }
+        for bad in [-0.1, 1.1, Real::NAN] {
+            let o = Obstacle::sphere(Point3::origin(), 0.1, Vector3::zeros()).unwrap();
+            assert!(o.with_turn(bad).is_err(), "{bad}");
+        }
     }
 
     /// Random scenes of one oscillating obstacle (`p(t) = p + A d (sin(w t + phi) - sin phi)`,

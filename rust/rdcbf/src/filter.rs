@@ -991,6 +991,7 @@ fn search_from_now<'a>(
         static_margin: p.margin * (1.0 - p.backup_band_share),
         tube_gain: BACKUP_FEEDBACK_GAIN,
         turn: p.backup_turn,
+        path_turn: p.backup_path_turn,
         along: if p.eps_v_along { p.eps_v_rel } else { 0.0 },
         pieces: ALONG_PIECES,
         accel_scale: p.backup_accel_scale,

@@ -70,6 +70,12 @@ pub struct Obstacle {
     /// predicted position by `accel_bound t² / 2` on top of the velocity error (module
     /// [`crate::backup`]). The QP's rows are the paper's and do not.
     pub accel_bound: Real,
+    /// How much of its speed the obstacle may turn with at any time, in `[0, 1]`, as the
+    /// shield is told it: 1 for an obstacle that follows a path of straight legs (it turns, or
+    /// reverses, at a corner instantly, which no acceleration bound describes), 0 (the
+    /// default) for one told nothing. The backup check predicts it with the larger of this
+    /// and the filter's `backup_turn` (`CheckSetup::turn`); the QP's rows do not use it.
+    pub turn: Real,
 }
 
 fn check_radius(name: &'static str, r: Real) -> Result<()> {
@@ -91,6 +97,7 @@ impl Obstacle {
             velocity,
             safe_distance: 0.0,
             accel_bound: 0.0,
+            turn: 0.0,
         })
     }
 
@@ -163,6 +170,19 @@ impl Obstacle {
     pub fn with_accel_bound(mut self, accel_bound: Real) -> Result<Self> {
         check_radius("accel_bound", accel_bound)?;
         self.accel_bound = accel_bound;
+        Ok(self)
+    }
+
+    /// The same obstacle with a turn share (in `[0, 1]`; see [`turn`](Self::turn)).
+    pub fn with_turn(mut self, turn: Real) -> Result<Self> {
+        ensure_finite("turn", turn)?;
+        if !(0.0..=1.0).contains(&turn) {
+            return Err(RdcbfError::InvalidArgument {
+                name: "turn",
+                reason: format!("must be in [0, 1], got {turn}"),
+            });
+        }
+        self.turn = turn;
         Ok(self)
     }
 

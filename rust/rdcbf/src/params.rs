@@ -206,6 +206,14 @@ pub struct FilterParams {
     /// `[0, 1]` (module [`crate::backup`], `CheckSetup::turn`): 0 predicts constant velocities,
     /// 1 any direction at the measured speed plus `eps_v`.
     pub backup_turn: Real,
+    /// How much of each obstacle's own turn share ([`Obstacle::turn`]: 1 for a path's corners,
+    /// as the shield is told it) the backup check assumes, in `[0, 1]`: an obstacle is predicted
+    /// with the larger of `backup_turn` and `backup_path_turn * turn`. 1 (the default) takes the
+    /// share as told; 0 ignores it (the check before 2026-12-17, late: `backup_turn` alone stood
+    /// in for the corners).
+    ///
+    /// [`Obstacle::turn`]: crate::obstacle::Obstacle::turn
+    pub backup_path_turn: Real,
     /// Stopping short of structures, in `[0, 1)`: a straight escape that a structure (or the
     /// workspace's edge) ends after `t` seconds also counts as the backup that drives for
     /// `backup_stop_share t` and then stands still, if that one verifies. 0 turns it off.
@@ -261,6 +269,7 @@ impl Default for FilterParams {
             backup_margin: 0.005,
             backup_buffer: 0.02,
             backup_turn: 0.25,
+            backup_path_turn: 1.0,
             backup_stop_share: 0.9,
             backup_band_share: 0.0,
             backup_accel_scale: 1.0,
@@ -361,6 +370,12 @@ impl FilterParams {
                 reason: format!("must be in [0, 1], got {}", self.backup_turn),
             });
         }
+        if !(0.0..=1.0).contains(&self.backup_path_turn) {
+            return Err(RdcbfError::InvalidArgument {
+                name: "backup_path_turn",
+                reason: format!("must be in [0, 1], got {}", self.backup_path_turn),
+            });
+        }
         if !(0.0..1.0).contains(&self.backup_stop_share) {
             return Err(RdcbfError::InvalidArgument {
                 name: "backup_stop_share",
@@ -439,6 +454,7 @@ macro_rules! real_fields {
             backup_margin,
             backup_buffer,
             backup_turn,
+            backup_path_turn,
             backup_stop_share,
             backup_band_share,
             backup_accel_scale,

@@ -13,7 +13,7 @@ use rdcbf::params::{Feasibility, FilterParams, Variant};
 use rdcbf::RdcbfError;
 
 /// Every parameter name `FilterParams::validate` may report.
-const PARAMETER_NAMES: [&str; 24] = [
+const PARAMETER_NAMES: [&str; 25] = [
     "gamma",
     "alpha",
     "beta",
@@ -38,6 +38,7 @@ const PARAMETER_NAMES: [&str; 24] = [
     "backup_band_share",
     "backup_accel_scale",
     "backup_reserve",
+    "backup_path_turn",
 ];
 
 /// Mostly ordinary magnitudes in `[-scale, scale]`, sometimes zero, tiny or large.
@@ -208,7 +209,7 @@ fn any_params() -> impl Strategy<Value = FilterParams> {
     };
     (
         prop::sample::select(Variant::ALL.to_vec()),
-        prop::collection::vec(value(), 24),
+        prop::collection::vec(value(), 25),
         (any::<bool>(), any::<bool>(), any::<bool>(), any::<bool>()),
         prop::sample::select(Feasibility::ALL.to_vec()),
     )
@@ -223,6 +224,7 @@ fn any_params() -> impl Strategy<Value = FilterParams> {
             backup_band_share: v[21],
             backup_accel_scale: v[22],
             backup_reserve: v[23],
+            backup_path_turn: v[24],
             gamma: v[0],
             alpha: v[1],
             beta: v[2],

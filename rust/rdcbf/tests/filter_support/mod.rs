@@ -120,8 +120,20 @@ impl Mover {
         }
     }
 
-    /// The obstacle as measured, with the measured velocity `velocity`.
+    /// The obstacle as measured, with the measured velocity `velocity`. A mover that bounces
+    /// (a finite `x_range`) reverses at its ends instantly: it is told its turn share 1, as the
+    /// shield tells a waypoint path's.
     pub fn obstacle(&self, velocity: Vector3) -> Obstacle {
+        let bounces = self.x_range.0.is_finite() || self.x_range.1.is_finite();
+        let o = self.shape(velocity);
+        if bounces {
+            o.with_turn(1.0).expect("turn")
+        } else {
+            o
+        }
+    }
+
+    fn shape(&self, velocity: Vector3) -> Obstacle {
         let p = self.position;
         match self.body {
             Body::Sphere(r) => Obstacle::sphere(p, r, velocity).expect("sphere"),
