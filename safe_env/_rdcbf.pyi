@@ -122,6 +122,7 @@ class Obstacle:
         velocity: Sequence[float] = ...,
         safe_distance: float = 0.0,
         accel_bound: float = 0.0,
+        turn: float = 0.0,
     ) -> Obstacle: ...
     @staticmethod
     def capsule(
@@ -131,6 +132,7 @@ class Obstacle:
         velocity: Sequence[float] = ...,
         safe_distance: float = 0.0,
         accel_bound: float = 0.0,
+        turn: float = 0.0,
     ) -> Obstacle: ...
     @staticmethod
     def cuboid(
@@ -141,6 +143,7 @@ class Obstacle:
         exact: bool = False,
         safe_distance: float = 0.0,
         accel_bound: float = 0.0,
+        turn: float = 0.0,
     ) -> Obstacle: ...
     @staticmethod
     def plate(
@@ -150,6 +153,7 @@ class Obstacle:
         velocity: Sequence[float] = ...,
         safe_distance: float = 0.0,
         accel_bound: float = 0.0,
+        turn: float = 0.0,
     ) -> Obstacle: ...
     @property
     def kind(self) -> str: ...
@@ -159,6 +163,8 @@ class Obstacle:
     def safe_distance(self) -> float: ...
     @property
     def accel_bound(self) -> float: ...
+    @property
+    def turn(self) -> float: ...
     @property
     def radius(self) -> float: ...
     @property
