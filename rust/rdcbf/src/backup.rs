@@ -245,7 +245,7 @@ impl CheckSetup<'_> {
         }
         let shape0 = self.tube_shape(self.t0);
         for (obs, &eps_v) in self.obstacles.iter().zip(self.eps_v) {
-            let whole = self.predict(obs, eps_v, None);
+            let whole = self.predict(obs, eps_v, (0, 1));
             if structures_only && whole.moving {
                 continue;
             }
@@ -273,7 +273,7 @@ impl CheckSetup<'_> {
                     // the pair holds if every piece does.
                     (t_fail, c_min) = (end, Real::INFINITY);
                     for k in 0..pieces {
-                        let pr = self.predict(obs, eps_v, Some(k));
+                        let pr = self.predict(obs, eps_v, (k, pieces));
                         if let Some((t, c)) = pair(&pr, pr.closing(v_b, stops)) {
                             t_fail = t_fail.min(t);
                             c_min = c_min.min(c);
@@ -331,12 +331,17 @@ impl CheckSetup<'_> {
     /// no such error, or when it may turn with all of its speed: every piece is then the
     /// same ball around its position now).
     fn pieces_of(&self, obs: &Obstacle) -> usize {
-        let turn = self.turn.max(self.path_turn * obs.turn);
-        if self.along > 0.0 && obs.velocity.norm() > 0.0 && turn < 1.0 {
+        if self.along > 0.0 && obs.velocity.norm() > 0.0 && self.turn_of(obs) < 1.0 {
             self.pieces.max(1)
         } else {
             1
         }
+    }
+
+    /// The share of its speed `obs` is predicted to turn with: the larger of the filter's
+    /// `turn` and its own share as told, times `path_turn`.
+    fn turn_of(&self, obs: &Obstacle) -> Real {
+        self.turn.max(self.path_turn * obs.turn)
     }
 
     /// How deep and how long the backup at `v_b` stays inside the required clearance: the sum
@@ -375,7 +380,7 @@ impl CheckSetup<'_> {
             for (obs, &eps_v) in self.obstacles.iter().zip(self.eps_v) {
                 let pieces = self.pieces_of(obs);
                 for piece in 0..pieces {
-                    let pr = self.predict(obs, eps_v, (pieces > 1).then_some(piece));
+                    let pr = self.predict(obs, eps_v, (piece, pieces));
                     let offset = pr.velocity * t - v_b * (t - self.t0);
                     for cap in self.capsules {
                         let growth = pr.eps_v * t + pr.swerve(t) + self.tube_at(cap.drift, shape);
@@ -402,9 +407,8 @@ impl CheckSetup<'_> {
 
     /// What the check assumes of `obs` (velocity error bound `eps_v` off the along-error
     /// segment): where it is predicted to go and how far from it a capsule must stay
-    /// ([`check`](Self::check) and [`penetration`](Self::penetration) share it). `piece`
-    /// `Some(k)` predicts the `k`-th of [`pieces`](Self::pieces) pieces of the segment, `None`
-    /// the whole segment.
+    /// ([`check`](Self::check) and [`penetration`](Self::penetration) share it). `(k, n)`
+    /// predicts the `k`-th of `n` equal pieces of the segment; `(0, 1)` is the whole segment.
     ///
     /// The true velocity is `v = v_hat + delta u` (`u = v_hat / |v_hat|`, `|delta| <= A =
     /// along |v_hat|`) plus an error within `eps_v`; the turn model redirects `turn |v|` of it,
@@ -412,19 +416,15 @@ impl CheckSetup<'_> {
     /// `(1 - turn)(v_hat + delta_k u)`, within `eps_v + (1 - turn) w + turn (|v_hat| + A)`. The
     /// whole segment (`w = A`, `delta = 0`) is the isotropic ball of radius `eps_v + A + turn
     /// |v_hat|`, the prediction without an along-error.
-    fn predict(&self, obs: &Obstacle, eps_v: Real, piece: Option<usize>) -> Prediction {
+    fn predict(&self, obs: &Obstacle, eps_v: Real, (k, n): (usize, usize)) -> Prediction {
         let (centre, bound) = obs.bounding_sphere();
         let speed = obs.velocity.norm();
         let along = self.along * speed;
         // An obstacle told it may turn (a path's corners) turns with at least its own share.
-        let turn = self.turn.max(self.path_turn * obs.turn);
-        let (delta, width) = match piece {
-            Some(k) if along > 0.0 => {
-                let width = along / self.pieces.max(1) as Real;
-                (-along + (2 * k + 1) as Real * width, width)
-            }
-            _ => (0.0, along),
-        };
+        let turn = self.turn_of(obs);
+        // The piece's half-width and centre; one piece (`-A + A`, exactly 0) is the whole.
+        let width = along / n.max(1) as Real;
+        let delta = -along + (2 * k + 1) as Real * width;
         let velocity = if delta != 0.0 {
             obs.velocity * (1.0 + delta / speed)
         } else {

@@ -957,12 +957,22 @@ fn backup_disturbance(
 /// measured velocity's line (`CheckSetup::along`).
 fn fill_eps_v(p: &FilterParams, obstacles: &[Obstacle], out: &mut Vec<Real>) {
     out.clear();
-    let rel = if p.eps_v_along { 0.0 } else { p.eps_v_rel };
+    let (rel, _) = eps_v_rel_split(p);
     out.extend(
         obstacles
             .iter()
             .map(|o| p.eps_v_abs + rel * o.velocity.norm()),
     );
+}
+
+/// `eps_v_rel` split into `(isotropic, along the measured velocity)`: all of it along with
+/// `eps_v_along`, all of it isotropic without.
+fn eps_v_rel_split(p: &FilterParams) -> (Real, Real) {
+    if p.eps_v_along {
+        (0.0, p.eps_v_rel)
+    } else {
+        (p.eps_v_rel, 0.0)
+    }
 }
 
 /// The check of the escapes from now (the gatekeeper's herding search and step 4): from
@@ -992,7 +1002,7 @@ fn search_from_now<'a>(
         tube_gain: BACKUP_FEEDBACK_GAIN,
         turn: p.backup_turn,
         path_turn: p.backup_path_turn,
-        along: if p.eps_v_along { p.eps_v_rel } else { 0.0 },
+        along: eps_v_rel_split(p).1,
         pieces: ALONG_PIECES,
         accel_scale: p.backup_accel_scale,
         workspace,
