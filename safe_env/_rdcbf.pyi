@@ -100,6 +100,7 @@ class FilterParams:
     floor: bool
     joint_limits: bool
     eps_v_along: bool
+    backup_direct: bool
     def __new__(cls, **kwargs: Any) -> FilterParams: ...
     @staticmethod
     def field_names() -> list[str]: ...

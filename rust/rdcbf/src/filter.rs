@@ -574,7 +574,14 @@ impl Filter {
         // No escape is verified: the longest-surviving one becomes the QP's nominal. A feasible
         // QP keeps every barrier while heading out of the closing trap (rather than on toward
         // the caller's goal); an infeasible one gives its least violation, the escape deciding
-        // among the commands that achieve it.
+        // among the commands that achieve it. With `backup_direct`, an escape clear of every
+        // structure over the horizon is applied as it is instead: the QP's rows of the
+        // structures it passes would slow it to a crawl, and the answer would flip between that
+        // crawl and the least-penetration escape step after step while a mover closes in.
+        if p.backup_direct && survival > 0.0 && now.check_structures(&v).verified {
+            b.committed = Some(v);
+            return Ok((escape, BackupUse::EscapeUnverified, survival));
+        }
         let (lo, hi) = (self.limits.velocity_lo, self.limits.velocity_hi);
         let res = self.solver.solve(&escape, &self.constraints, &lo, &hi)?;
         let u = if res.outcome == QpOutcome::Braking {

@@ -238,6 +238,12 @@ pub struct FilterParams {
     /// state closes in. 0 (the default) asks the same horizon of both; 0.5 was measured and
     /// not made the default (README, "A reserve in time, a committed plan, a longer horizon").
     pub backup_reserve: Real,
+    /// What the filter applies when no escape verifies and the longest-surviving one is clear
+    /// of every structure (obstacles measured static) over the horizon: `true` applies that
+    /// escape as it is, at full speed away from the movers; `false` (the default) makes it the
+    /// nominal of the QP, whose rows of the structures the robot passes may slow it down
+    /// (module [`crate::filter`], the gatekeeper's unverified branch).
+    pub backup_direct: bool,
 }
 
 impl Default for FilterParams {
@@ -274,6 +280,7 @@ impl Default for FilterParams {
             backup_band_share: 0.0,
             backup_accel_scale: 1.0,
             backup_reserve: 0.0,
+            backup_direct: false,
         }
     }
 }
@@ -425,7 +432,8 @@ impl FilterParams {
 pub enum ParamValue<'a> {
     /// A number (every `Real` field).
     Real(Real),
-    /// A switch (`self_collision`, `floor`, `joint_limits`, `eps_v_along`).
+    /// A switch (`self_collision`, `floor`, `joint_limits`, `eps_v_along`,
+    /// `backup_direct`).
     Bool(bool),
     /// A mode by name (`variant`, `feasibility`).
     Name(&'a str),
@@ -464,7 +472,13 @@ macro_rules! real_fields {
 }
 macro_rules! bool_fields {
     ($mac:ident) => {
-        $mac!(self_collision, floor, joint_limits, eps_v_along)
+        $mac!(
+            self_collision,
+            floor,
+            joint_limits,
+            eps_v_along,
+            backup_direct
+        )
     };
 }
 

@@ -161,7 +161,13 @@ fn valid_params() -> impl Strategy<Value = FilterParams> {
         prop::sample::select(Variant::ALL.to_vec()),
         (0.5..10.0f64, 0.0..0.5f64, 0.0..0.3f64, 0.05..1.5f64),
         (0.0..2.0f64, 0.0..4.0f64, 0.0..0.1f64, 0.0..1.0f64),
-        (any::<bool>(), any::<bool>(), any::<bool>(), any::<bool>()),
+        (
+            any::<bool>(),
+            any::<bool>(),
+            any::<bool>(),
+            any::<bool>(),
+            any::<bool>(),
+        ),
         prop::sample::select(Feasibility::ALL.to_vec()),
     )
         .prop_map(
@@ -187,6 +193,7 @@ fn valid_params() -> impl Strategy<Value = FilterParams> {
                     floor: flags.1,
                     joint_limits: flags.2,
                     eps_v_along: flags.3,
+                    backup_direct: flags.4,
                     // alpha, mu and beta chosen to satisfy the theorem for these gammas.
                     alpha: 50.0,
                     mu: 40.0,
@@ -210,7 +217,13 @@ fn any_params() -> impl Strategy<Value = FilterParams> {
     (
         prop::sample::select(Variant::ALL.to_vec()),
         prop::collection::vec(value(), 25),
-        (any::<bool>(), any::<bool>(), any::<bool>(), any::<bool>()),
+        (
+            any::<bool>(),
+            any::<bool>(),
+            any::<bool>(),
+            any::<bool>(),
+            any::<bool>(),
+        ),
         prop::sample::select(Feasibility::ALL.to_vec()),
     )
         .prop_map(|(variant, v, flags, feasibility)| FilterParams {
@@ -245,6 +258,7 @@ fn any_params() -> impl Strategy<Value = FilterParams> {
             floor: flags.1,
             joint_limits: flags.2,
             eps_v_along: flags.3,
+            backup_direct: flags.4,
         })
 }
 

@@ -7,7 +7,7 @@
 mod filter_support;
 
 use filter_support::{record, record_wide, scenario_a, scenario_b, start, Recording, DT};
-use rdcbf::filter::{Filter, Limits};
+use rdcbf::filter::{BackupUse, Filter, Limits};
 use rdcbf::geometry::{
     closest_points_point_segment, closest_points_segment_cuboid, closest_points_segment_rectangle,
     closest_points_segment_segment,
@@ -612,4 +612,107 @@ fn a_step_allocates_nothing_after_warm_up() {
         );
         assert_eq!(counted, 0, "{}: {counted} allocations", rec.scenario.name);
     }
+}
+
+/// A row of eleven posts across the robot's path at `x`, 0.4 m apart, all driving at
+/// `-speed` along x: faster than the escapes can outrun under the velocity error, so no escape
+/// verifies.
+fn closing_row(x: Real, speed: Real) -> Vec<Obstacle> {
+    (0..11)
+        .map(|i| {
+            let y = -2.0 + 0.4 * i as Real;
+            Obstacle::capsule(
+                Point3::new(x, y, 0.0),
+                Point3::new(x, y, 1.6),
+                0.15,
+                Vector3::new(-speed, 0.0, 0.0),
+            )
+            .expect("capsule")
+        })
+        .collect()
+}
+
+/// A static box centred at `(x, y)` on the floor, 1.2 m tall.
+fn static_box(x: Real, y: Real, half_x: Real, half_y: Real) -> Obstacle {
+    Obstacle::cuboid(
+        Point3::new(x, y, 0.6),
+        rdcbf::math::Matrix3::identity(),
+        Vector3::new(half_x, half_y, 0.6),
+        CuboidModel::Exact,
+        Vector3::zeros(),
+    )
+    .expect("box")
+}
+
+#[test]
+fn backup_direct_applies_an_unverified_escape_clear_of_structures_as_it_is() {
+    // Posts close in from ahead faster than any escape verifiably outruns; a pillar stands
+    // within the activation distance behind and to the left. The longest-surviving escape
+    // flees back and to the right, clear of the pillar, and the QP's rows (re-solved with it
+    // as nominal) bend it; `backup_direct` applies it unbent.
+    let (q, qdot) = (start(), VectorN::zeros());
+    let mut u_nom = VectorN::zeros();
+    u_nom[0] = 0.5;
+    let step = |direct: bool, obs: &[Obstacle]| {
+        let p = FilterParams {
+            backup_direct: direct,
+            ..FilterParams::default()
+        };
+        let mut f = new_filter(p, bounds());
+        let verdicts = f.explain_escapes(&q, &u_nom, obs, DT).expect("explain");
+        let (u, report) = f.step(&q, &qdot, &u_nom, obs, DT).expect("step");
+        (u, report, verdicts)
+    };
+    let base = |u: &VectorN| Vector3::new(u[0], u[1], 0.0);
+    let mut open = closing_row(1.0, 0.9);
+    open.push(static_box(-0.4, 0.4, 0.05, 0.05));
+    let (u_qp, r_qp, verdicts) = step(false, &open);
+    let (u_direct, r_direct, _) = step(true, &open);
+    assert!(verdicts.iter().all(|e| !e.verdict.verified));
+    for r in [&r_qp, &r_direct] {
+        assert_eq!(r.backup, BackupUse::EscapeUnverified, "{r:?}");
+        assert!(r.backup_survival > DT && r.backup_survival < 1.0, "{r:?}");
+    }
+    assert_eq!(r_qp.backup_survival, r_direct.backup_survival);
+    // The direct answer is the longest-surviving escape, the arm held (no disturbance yet).
+    let longest = verdicts
+        .iter()
+        .filter(|e| e.verdict.survival == r_direct.backup_survival)
+        .map(|e| e.velocity)
+        .collect::<Vec<_>>();
+    assert!(
+        longest.contains(&base(&u_direct)),
+        "{u_direct:?} {longest:?}"
+    );
+    assert!(u_direct.rows(2, NDOF - 2).iter().all(|&x| x == 0.0));
+    assert!(base(&u_direct).norm() > 1.0, "{u_direct:?}");
+    // Through the QP it is slower; clear of the structures alone it verifies.
+    assert!(
+        base(&u_qp).norm() < base(&u_direct).norm() - 0.1,
+        "{u_qp:?}"
+    );
+    let alone = step(false, &open[11..]).2;
+    let clear = alone.iter().find(|e| e.velocity == base(&u_direct));
+    assert!(clear.is_some_and(|e| e.verdict.verified), "{clear:?}");
+
+    // A wall 1.2 m behind (beyond the activation distance: no rows of it) ends that escape
+    // within the horizon; the QP answers as without the switch.
+    let mut walled = open.clone();
+    walled.push(static_box(-1.2, 0.0, 0.05, 3.0));
+    let (u_qp_w, r_qp_w, _) = step(false, &walled);
+    let (u_direct_w, r_direct_w, _) = step(true, &walled);
+    assert_eq!((u_qp_w, r_qp_w), (u_direct_w, r_direct_w));
+    assert_eq!(r_direct_w.backup, BackupUse::EscapeUnverified);
+    let blocked = step(false, &walled[11..]).2;
+    let escape = blocked.iter().find(|e| e.velocity == base(&u_direct));
+    assert!(escape.is_some_and(|e| !e.verdict.verified), "{escape:?}");
+    assert_ne!(base(&u_direct_w), base(&u_direct));
+
+    // Where an escape verifies, the switch changes nothing.
+    let mut slower = closing_row(1.3, 0.8);
+    slower.push(static_box(-0.4, 0.4, 0.05, 0.05));
+    let (u_a, r_a, _) = step(false, &slower);
+    let (u_b, r_b, _) = step(true, &slower);
+    assert_eq!((u_a, r_a), (u_b, r_b));
+    assert_eq!(r_b.backup, BackupUse::QpVerified);
 }
