@@ -240,9 +240,10 @@ pub struct FilterParams {
     pub backup_reserve: Real,
     /// What the filter applies when no escape verifies and the longest-surviving one is clear
     /// of every structure (obstacles measured static) over the horizon: `true` applies that
-    /// escape as it is, at full speed away from the movers; `false` (the default) makes it the
-    /// nominal of the QP, whose rows of the structures the robot passes may slow it down
-    /// (module [`crate::filter`], the gatekeeper's unverified branch).
+    /// escape as it is, at full speed away from the movers (the default since 2026-12-17,
+    /// night); `false` makes it the nominal of a second QP solve, whose rows of the structures
+    /// the robot passes may slow it down (module [`crate::filter`], the gatekeeper's unverified
+    /// branch).
     pub backup_direct: bool,
 }
 
@@ -280,7 +281,7 @@ impl Default for FilterParams {
             backup_band_share: 0.0,
             backup_accel_scale: 1.0,
             backup_reserve: 0.0,
-            backup_direct: false,
+            backup_direct: true,
         }
     }
 }
