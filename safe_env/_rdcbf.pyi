@@ -101,6 +101,7 @@ class FilterParams:
     joint_limits: bool
     eps_v_along: bool
     backup_direct: bool
+    backup_direct_movers: bool
     def __new__(cls, **kwargs: Any) -> FilterParams: ...
     @staticmethod
     def field_names() -> list[str]: ...

@@ -431,8 +431,7 @@ impl CheckSetup<'_> {
             obs.velocity
         };
         let accel = self.accel_scale * obs.accel_bound;
-        // An obstacle that may accelerate is never a structure, even at the end of a stroke.
-        let moving = speed > STATIC_SPEED || accel > 0.0;
+        let moving = self.moves(obs);
         let margin = if moving {
             self.margin
         } else {
@@ -451,6 +450,14 @@ impl CheckSetup<'_> {
             clear_r: obs.radius() + obs.safe_distance + margin,
             sphere_r: obs.safe_distance + margin,
         }
+    }
+
+    /// Whether the check treats `obs` as moving: measured faster than [`STATIC_SPEED`], or
+    /// with an acceleration bound (an obstacle that may accelerate is never a structure, even
+    /// at the end of a stroke). The others are the structures of
+    /// [`check_structures`](Self::check_structures).
+    pub fn moves(&self, obs: &Obstacle) -> bool {
+        obs.velocity.norm() > STATIC_SPEED || self.accel_scale * obs.accel_bound > 0.0
     }
 
     /// Whether the backup at `v_b` is verified (the walk stops at the first failing pair).

@@ -188,6 +188,11 @@ mod tag {
         kind | ((j as u64) << 24) | i as u64
     }
 
+    /// The obstacle index `j` of an obstacle row's tag (`None` for the other kinds).
+    pub fn obstacle_of(tag: u64) -> Option<usize> {
+        (tag & (0xF << 60) == OBSTACLE).then_some(((tag >> 24) & 0xF_FFFF_FFFF) as usize)
+    }
+
     /// The relaxation class of a row (used when the QP is infeasible and the relaxation is
     /// lexicographic): obstacles, then self-collision, then floor and joint limits, then the
     /// workspace.
@@ -578,7 +583,13 @@ impl Filter {
         // structure over the horizon is applied as it is instead: the QP's rows of the
         // structures it passes would slow it to a crawl, and the answer would flip between that
         // crawl and the least-penetration escape step after step while a mover closes in.
-        if p.backup_direct && survival > 0.0 && now.check_structures(&v).verified {
+        if p.backup_direct
+            && survival > 0.0
+            && now.check_structures(&v).verified
+            && (!p.backup_direct_movers
+                || !qp_feasible
+                || keeps_mover_rows(&self.constraints, obstacles, &now, &escape))
+        {
             b.committed = Some(v);
             return Ok((escape, BackupUse::EscapeUnverified, survival));
         }
@@ -1146,6 +1157,31 @@ fn fill_levers(model: &RobotModel, fk: &FkState, levers: &mut [Real]) -> Result<
         }
     }
     Ok(())
+}
+
+/// How far (in the rows' units) a command may fall short of a row and still keep it: far
+/// above the rounding of `a . u`, far below any margin the rows carry.
+const ROW_KEPT_TOLERANCE: Real = 1e-9;
+
+/// Whether `u` keeps every QP row of an obstacle that `check` treats as moving (the rows of
+/// structures, self-collision, limits and the workspace are not looked at).
+fn keeps_mover_rows(
+    constraints: &Constraints,
+    obstacles: &[Obstacle],
+    check: &CheckSetup<'_>,
+    u: &VectorN,
+) -> bool {
+    constraints.iter().all(|row| {
+        let Some(j) = tag::obstacle_of(row.tag) else {
+            return true;
+        };
+        match obstacles.get(j) {
+            Some(obs) if check.moves(obs) => {
+                row.a.dot(u) >= row.b - ROW_KEPT_TOLERANCE * (1.0 + row.b.abs())
+            }
+            _ => true,
+        }
+    })
 }
 
 /// The capsules of `fk` as backup snapshots drifting at `e_d` times their lever.

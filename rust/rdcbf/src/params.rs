@@ -245,6 +245,11 @@ pub struct FilterParams {
     /// the robot passes may slow it down (module [`crate::filter`], the gatekeeper's unverified
     /// branch).
     pub backup_direct: bool,
+    /// With `backup_direct`: whether the escape applied as it is must also keep the QP's rows
+    /// of every moving obstacle at this step (`true`), so that only the rows of the structures
+    /// are skipped; an escape that breaks a mover's row goes through the second QP solve
+    /// instead. `false` (the default) skips every row.
+    pub backup_direct_movers: bool,
 }
 
 impl Default for FilterParams {
@@ -282,6 +287,7 @@ impl Default for FilterParams {
             backup_accel_scale: 1.0,
             backup_reserve: 0.0,
             backup_direct: true,
+            backup_direct_movers: false,
         }
     }
 }
@@ -434,7 +440,7 @@ pub enum ParamValue<'a> {
     /// A number (every `Real` field).
     Real(Real),
     /// A switch (`self_collision`, `floor`, `joint_limits`, `eps_v_along`,
-    /// `backup_direct`).
+    /// `backup_direct`, `backup_direct_movers`).
     Bool(bool),
     /// A mode by name (`variant`, `feasibility`).
     Name(&'a str),
@@ -478,7 +484,8 @@ macro_rules! bool_fields {
             floor,
             joint_limits,
             eps_v_along,
-            backup_direct
+            backup_direct,
+            backup_direct_movers
         )
     };
 }

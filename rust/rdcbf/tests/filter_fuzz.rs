@@ -167,6 +167,7 @@ fn valid_params() -> impl Strategy<Value = FilterParams> {
             any::<bool>(),
             any::<bool>(),
             any::<bool>(),
+            any::<bool>(),
         ),
         prop::sample::select(Feasibility::ALL.to_vec()),
     )
@@ -194,6 +195,7 @@ fn valid_params() -> impl Strategy<Value = FilterParams> {
                     joint_limits: flags.2,
                     eps_v_along: flags.3,
                     backup_direct: flags.4,
+                    backup_direct_movers: flags.5,
                     // alpha, mu and beta chosen to satisfy the theorem for these gammas.
                     alpha: 50.0,
                     mu: 40.0,
@@ -218,6 +220,7 @@ fn any_params() -> impl Strategy<Value = FilterParams> {
         prop::sample::select(Variant::ALL.to_vec()),
         prop::collection::vec(value(), 25),
         (
+            any::<bool>(),
             any::<bool>(),
             any::<bool>(),
             any::<bool>(),
@@ -259,6 +262,7 @@ fn any_params() -> impl Strategy<Value = FilterParams> {
             joint_limits: flags.2,
             eps_v_along: flags.3,
             backup_direct: flags.4,
+            backup_direct_movers: flags.5,
         })
 }
 

@@ -716,3 +716,105 @@ fn backup_direct_applies_an_unverified_escape_clear_of_structures_as_it_is() {
     assert_eq!((u_a, r_a), (u_b, r_b));
     assert_eq!(r_b.backup, BackupUse::QpVerified);
 }
+
+/// A small deterministic generator (SplitMix64) for the scene draws below: the tests must not
+/// depend on a crate's stream.
+struct Draw(u64);
+
+impl Draw {
+    fn next(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+
+    /// Uniform in `[lo, hi)`.
+    fn uniform(&mut self, lo: Real, hi: Real) -> Real {
+        lo + (hi - lo) * (self.next() >> 11) as Real / (1u64 << 53) as Real
+    }
+}
+
+#[test]
+fn backup_direct_movers_skips_the_structures_rows_only() {
+    // Drawn traps: a closing row of posts, a mover from the side, pillars around the robot.
+    // Where the direct escape is applied without the option, the option keeps it exactly when
+    // the QP is infeasible or the escape keeps every row of every moving obstacle (the rows
+    // rebuilt here independently of the filter); otherwise it answers as without the direct
+    // escape (the second QP solve).
+    let (q, qdot) = (start(), VectorN::zeros());
+    let mut u_nom = VectorN::zeros();
+    u_nom[0] = 0.5;
+    let step = |direct: bool, movers: bool, obs: &[Obstacle]| {
+        let p = FilterParams {
+            backup_direct: direct,
+            backup_direct_movers: movers,
+            ..FilterParams::default()
+        };
+        let mut f = new_filter(p, bounds());
+        f.step(&q, &qdot, &u_nom, obs, DT).expect("step")
+    };
+    let reference = new_filter(FilterParams::default(), bounds());
+    let mut draw = Draw(7);
+    let (mut unchanged, mut kept, mut bent, mut infeasible) = (0, 0, 0, 0);
+    for _ in 0..400 {
+        let mut obs = closing_row(draw.uniform(0.9, 1.6), draw.uniform(0.7, 1.0));
+        let side = if draw.uniform(0.0, 1.0) < 0.5 {
+            -1.0
+        } else {
+            1.0
+        };
+        let mover = Obstacle::sphere(
+            Point3::new(
+                draw.uniform(-1.0, 0.6),
+                side * draw.uniform(0.7, 1.3),
+                draw.uniform(0.2, 1.0),
+            ),
+            draw.uniform(0.1, 0.25),
+            Vector3::new(draw.uniform(-0.3, 0.3), -side * draw.uniform(0.3, 0.9), 0.0),
+        )
+        .expect("sphere");
+        obs.push(mover);
+        for _ in 0..(draw.next() % 3) {
+            let (x, y) = (draw.uniform(-1.0, 0.2), draw.uniform(-0.9, 0.9));
+            if x.hypot(y) > 0.55 {
+                obs.push(static_box(x, y, 0.05, 0.05));
+            }
+        }
+        let (u_a, r_a) = step(true, false, &obs);
+        let (u_b, r_b) = step(true, true, &obs);
+        let (u_c, r_c) = step(false, false, &obs);
+        if (u_a, r_a) == (u_c, r_c) {
+            // The direct escape did not apply: nor does the option change anything.
+            assert_eq!((u_b, r_b), (u_a, r_a));
+            unchanged += 1;
+            continue;
+        }
+        assert_eq!(r_a.backup, BackupUse::EscapeUnverified, "{r_a:?}");
+        let moving = obs[..12].to_vec();
+        let rows = reference_rows(&reference, &q, &qdot, &moving, &VectorN::zeros());
+        let worst = rows.rows[..rows.n_obstacle_rows]
+            .iter()
+            .map(|(a, b)| a.dot(&u_a) - b)
+            .fold(Real::INFINITY, Real::min);
+        if worst.abs() < 1e-6 {
+            continue;
+        }
+        if r_a.qp_infeasible() {
+            assert_eq!((u_b, r_b), (u_a, r_a));
+            infeasible += 1;
+        } else if worst > 0.0 {
+            assert_eq!((u_b, r_b), (u_a, r_a), "keeps the movers' rows by {worst}");
+            kept += 1;
+        } else {
+            assert_eq!((u_b, r_b), (u_c, r_c), "breaks a mover's row by {worst}");
+            bent += 1;
+        }
+    }
+    println!("{unchanged} unchanged, {kept} kept, {bent} bent, {infeasible} infeasible");
+    assert!(
+        kept > 0 && bent > 0 && infeasible > 0,
+        "{kept} {bent} {infeasible}"
+    );
+}
