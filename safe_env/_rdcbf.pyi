@@ -95,6 +95,7 @@ class FilterParams:
     backup_band_share: float
     backup_accel_scale: float
     backup_reserve: float
+    backup_hysteresis: float
     feasibility: str
     self_collision: bool
     floor: bool

@@ -537,15 +537,28 @@ impl Filter {
             Some(v) => (v, now.horizon, true),
             // Nothing verified: the escape that stays clear longest.
             None => {
+                // Ranked by survival, then clearance; the committed escape (the first slot)
+                // counts `backup_hysteresis` longer, so that the choice does not flip step after
+                // step between directions whose survivals differ by less than that.
                 let mut best = (Vector3::zeros(), Real::NEG_INFINITY, Real::NEG_INFINITY);
-                for v in candidates {
+                let mut best_survival = Real::NEG_INFINITY;
+                for (k, v) in candidates.iter().enumerate() {
+                    let bonus = if k < skip { p.backup_hysteresis } else { 0.0 };
                     // A candidate whose survival falls below the best one's cannot win: its
                     // walk stops there (the ranking is the same as with full walks).
-                    let verdict = now.check(v, best.1);
-                    if (verdict.survival, verdict.clearance) > (best.1, best.2) {
-                        best = (*v, verdict.survival, verdict.clearance);
+                    let verdict = now.check(v, best.1 - bonus);
+                    // (An escape that fails at once has nothing to commit to.)
+                    let rank = if verdict.survival > 0.0 {
+                        verdict.survival + bonus
+                    } else {
+                        verdict.survival
+                    };
+                    if (rank, verdict.clearance) > (best.1, best.2) {
+                        best = (*v, rank, verdict.clearance);
+                        best_survival = verdict.survival;
                     }
                 }
+                best.1 = best_survival;
                 // Every escape fails at once (the robot is already within the tolerance and
                 // the tube of something, typically a static structure it passes closely): the
                 // ranking says nothing, and a feasible QP's answer keeps the barrier.

@@ -250,6 +250,12 @@ pub struct FilterParams {
     /// are skipped; an escape that breaks a mover's row goes through the second QP solve
     /// instead. `false` (the default) skips every row.
     pub backup_direct_movers: bool,
+    /// Commitment (s) among unverified escapes: when no escape verifies, the committed one
+    /// (that of the last step) is kept unless another stays clear longer by more than this.
+    /// Without it the longest-surviving escape can flip between opposite directions step after
+    /// step (their survivals differ by less than a step), so that the robot stands in a
+    /// closing trap instead of leaving it. 0 (the default) ranks by survival alone.
+    pub backup_hysteresis: Real,
 }
 
 impl Default for FilterParams {
@@ -288,6 +294,7 @@ impl Default for FilterParams {
             backup_reserve: 0.0,
             backup_direct: true,
             backup_direct_movers: false,
+            backup_hysteresis: 0.0,
         }
     }
 }
@@ -404,6 +411,7 @@ impl FilterParams {
         }
         non_negative("backup_accel_scale", self.backup_accel_scale)?;
         non_negative("backup_reserve", self.backup_reserve)?;
+        non_negative("backup_hysteresis", self.backup_hysteresis)?;
         if !self.variant.disturbance_term() {
             return Ok(());
         }
@@ -473,7 +481,8 @@ macro_rules! real_fields {
             backup_stop_share,
             backup_band_share,
             backup_accel_scale,
-            backup_reserve
+            backup_reserve,
+            backup_hysteresis
         )
     };
 }

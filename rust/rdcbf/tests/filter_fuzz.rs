@@ -13,7 +13,7 @@ use rdcbf::params::{Feasibility, FilterParams, Variant};
 use rdcbf::RdcbfError;
 
 /// Every parameter name `FilterParams::validate` may report.
-const PARAMETER_NAMES: [&str; 25] = [
+const PARAMETER_NAMES: [&str; 26] = [
     "gamma",
     "alpha",
     "beta",
@@ -39,6 +39,7 @@ const PARAMETER_NAMES: [&str; 25] = [
     "backup_accel_scale",
     "backup_reserve",
     "backup_path_turn",
+    "backup_hysteresis",
 ];
 
 /// Mostly ordinary magnitudes in `[-scale, scale]`, sometimes zero, tiny or large.
@@ -218,7 +219,7 @@ fn any_params() -> impl Strategy<Value = FilterParams> {
     };
     (
         prop::sample::select(Variant::ALL.to_vec()),
-        prop::collection::vec(value(), 25),
+        prop::collection::vec(value(), 26),
         (
             any::<bool>(),
             any::<bool>(),
@@ -241,6 +242,7 @@ fn any_params() -> impl Strategy<Value = FilterParams> {
             backup_accel_scale: v[22],
             backup_reserve: v[23],
             backup_path_turn: v[24],
+            backup_hysteresis: v[25],
             gamma: v[0],
             alpha: v[1],
             beta: v[2],

@@ -818,3 +818,100 @@ fn backup_direct_movers_skips_the_structures_rows_only() {
         "{kept} {bent} {infeasible}"
     );
 }
+
+#[test]
+fn backup_hysteresis_keeps_the_committed_unverified_escape_within_its_bonus() {
+    // Drawn traps (a closing row of posts, a mover from the side; no structures, so the direct
+    // escape applies): two steps, the obstacles moved on between them. At the second, with no
+    // escape verified, the answer is the escape the rule picks from the independently
+    // reported verdicts: the committed one (the first slot) ranks `backup_hysteresis` longer.
+    let h = 0.1;
+    let base = |u: &VectorN| Vector3::new(u[0], u[1], 0.0);
+    let mut draw = Draw(11);
+    let (mut held, mut switched, mut plain) = (0, 0, 0);
+    for _ in 0..300 {
+        let mut obs = closing_row(draw.uniform(0.9, 1.6), draw.uniform(0.7, 1.0));
+        let side = if draw.uniform(0.0, 1.0) < 0.5 {
+            -1.0
+        } else {
+            1.0
+        };
+        obs.push(
+            Obstacle::sphere(
+                Point3::new(
+                    draw.uniform(-1.0, 0.6),
+                    side * draw.uniform(0.7, 1.3),
+                    draw.uniform(0.2, 1.0),
+                ),
+                draw.uniform(0.1, 0.25),
+                Vector3::new(draw.uniform(-0.3, 0.3), -side * draw.uniform(0.3, 0.9), 0.0),
+            )
+            .expect("sphere"),
+        );
+        let p = FilterParams {
+            backup_hysteresis: h,
+            ..FilterParams::default()
+        };
+        let mut f = new_filter(p, bounds());
+        let (q, qdot) = (start(), VectorN::zeros());
+        let mut u_nom = VectorN::zeros();
+        u_nom[0] = 0.5;
+        let (u1, _) = f.step(&q, &qdot, &u_nom, &obs, DT).expect("step");
+        let q2 = q + u1 * DT;
+        let moved: Vec<Obstacle> = obs
+            .iter()
+            .map(|o| {
+                o.moved_to(&(o.position() + o.velocity * DT), &o.velocity)
+                    .expect("moved")
+            })
+            .collect();
+        let verdicts = f.explain_escapes(&q2, &u_nom, &moved, DT).expect("explain");
+        let (u2, r2) = f.step(&q2, &u1, &u_nom, &moved, DT).expect("step");
+        let none_verified = verdicts
+            .iter()
+            .all(|e| !e.verdict.verified && e.stop.is_none());
+        let longest = verdicts
+            .iter()
+            .map(|e| e.verdict.survival)
+            .fold(Real::NEG_INFINITY, Real::max);
+        // (The QP's answer may still verify from the next state; an escape that fails at once
+        // everywhere goes to the least-penetration rule.)
+        if !none_verified || r2.backup == BackupUse::QpVerified || longest <= 0.0 {
+            continue;
+        }
+        assert_eq!(r2.backup, BackupUse::EscapeUnverified, "{r2:?}");
+        assert!(verdicts[0].committed);
+        let rank = |k: usize, bonus: Real| {
+            let s = verdicts[k].verdict.survival;
+            (
+                if s > 0.0 { s + bonus } else { s },
+                verdicts[k].verdict.clearance,
+            )
+        };
+        let pick = |bonus: Real| {
+            (1..verdicts.len()).fold(0, |best, k| {
+                if rank(k, 0.0) > rank(best, if best == 0 { bonus } else { 0.0 }) {
+                    k
+                } else {
+                    best
+                }
+            })
+        };
+        let chosen = verdicts[pick(h)].velocity;
+        let d_hat = f.disturbance_estimate();
+        let applied = base(&u2) + Vector3::new(d_hat[0], d_hat[1], 0.0);
+        assert!(
+            (applied - chosen).norm() < 1e-9,
+            "{applied:?} against {chosen:?}: {verdicts:?}"
+        );
+        if pick(0.0) == pick(h) {
+            plain += 1;
+        } else if pick(h) == 0 {
+            held += 1;
+        } else {
+            switched += 1;
+        }
+    }
+    println!("{held} held by the bonus, {plain} as without it, {switched} other");
+    assert!(held > 0 && plain > 0, "{held} {plain}");
+}
