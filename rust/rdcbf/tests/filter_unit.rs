@@ -6,7 +6,7 @@
 
 mod filter_support;
 
-use filter_support::{record, record_wide, scenario_a, scenario_b, start, Recording, DT};
+use filter_support::{record, record_wide, scenario_a, scenario_b, start, Recording, Rng, DT};
 use rdcbf::filter::{BackupUse, Filter, Limits};
 use rdcbf::geometry::{
     closest_points_point_segment, closest_points_segment_cuboid, closest_points_segment_rectangle,
@@ -717,23 +717,19 @@ fn backup_direct_applies_an_unverified_escape_clear_of_structures_as_it_is() {
     assert_eq!(r_b.backup, BackupUse::QpVerified);
 }
 
-/// A small deterministic generator (SplitMix64) for the scene draws below: the tests must not
-/// depend on a crate's stream.
-struct Draw(u64);
-
-impl Draw {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
-    /// Uniform in `[lo, hi)`.
-    fn uniform(&mut self, lo: Real, hi: Real) -> Real {
-        lo + (hi - lo) * (self.next() >> 11) as Real / (1u64 << 53) as Real
-    }
+/// A drawn trap: a row of posts closing in from ahead (`closing_row`) and a sphere crossing
+/// from one side at arm or base height.
+fn drawn_trap(rng: &mut Rng) -> Vec<Obstacle> {
+    let mut obs = closing_row(rng.uniform(0.9, 1.6), rng.uniform(0.7, 1.0));
+    let side = if rng.unit() < 0.5 { -1.0 } else { 1.0 };
+    let centre = Point3::new(
+        rng.uniform(-1.0, 0.6),
+        side * rng.uniform(0.7, 1.3),
+        rng.uniform(0.2, 1.0),
+    );
+    let velocity = Vector3::new(rng.uniform(-0.3, 0.3), -side * rng.uniform(0.3, 0.9), 0.0);
+    obs.push(Obstacle::sphere(centre, rng.uniform(0.1, 0.25), velocity).expect("sphere"));
+    obs
 }
 
 #[test]
@@ -756,28 +752,12 @@ fn backup_direct_movers_skips_the_structures_rows_only() {
         f.step(&q, &qdot, &u_nom, obs, DT).expect("step")
     };
     let reference = new_filter(FilterParams::default(), bounds());
-    let mut draw = Draw(7);
+    let mut rng = Rng::new(7);
     let (mut unchanged, mut kept, mut bent, mut infeasible) = (0, 0, 0, 0);
     for _ in 0..400 {
-        let mut obs = closing_row(draw.uniform(0.9, 1.6), draw.uniform(0.7, 1.0));
-        let side = if draw.uniform(0.0, 1.0) < 0.5 {
-            -1.0
-        } else {
-            1.0
-        };
-        let mover = Obstacle::sphere(
-            Point3::new(
-                draw.uniform(-1.0, 0.6),
-                side * draw.uniform(0.7, 1.3),
-                draw.uniform(0.2, 1.0),
-            ),
-            draw.uniform(0.1, 0.25),
-            Vector3::new(draw.uniform(-0.3, 0.3), -side * draw.uniform(0.3, 0.9), 0.0),
-        )
-        .expect("sphere");
-        obs.push(mover);
-        for _ in 0..(draw.next() % 3) {
-            let (x, y) = (draw.uniform(-1.0, 0.2), draw.uniform(-0.9, 0.9));
+        let mut obs = drawn_trap(&mut rng);
+        for _ in 0..rng.index(3) {
+            let (x, y) = (rng.uniform(-1.0, 0.2), rng.uniform(-0.9, 0.9));
             if x.hypot(y) > 0.55 {
                 obs.push(static_box(x, y, 0.05, 0.05));
             }
@@ -827,27 +807,10 @@ fn backup_hysteresis_keeps_the_committed_unverified_escape_within_its_bonus() {
     // reported verdicts: the committed one (the first slot) ranks `backup_hysteresis` longer.
     let h = 0.1;
     let base = |u: &VectorN| Vector3::new(u[0], u[1], 0.0);
-    let mut draw = Draw(11);
+    let mut rng = Rng::new(11);
     let (mut held, mut switched, mut plain) = (0, 0, 0);
     for _ in 0..300 {
-        let mut obs = closing_row(draw.uniform(0.9, 1.6), draw.uniform(0.7, 1.0));
-        let side = if draw.uniform(0.0, 1.0) < 0.5 {
-            -1.0
-        } else {
-            1.0
-        };
-        obs.push(
-            Obstacle::sphere(
-                Point3::new(
-                    draw.uniform(-1.0, 0.6),
-                    side * draw.uniform(0.7, 1.3),
-                    draw.uniform(0.2, 1.0),
-                ),
-                draw.uniform(0.1, 0.25),
-                Vector3::new(draw.uniform(-0.3, 0.3), -side * draw.uniform(0.3, 0.9), 0.0),
-            )
-            .expect("sphere"),
-        );
+        let obs = drawn_trap(&mut rng);
         let p = FilterParams {
             backup_hysteresis: h,
             ..FilterParams::default()

@@ -28,6 +28,9 @@ pub const FREQUENCY: [Real; NDOF] = [0.5, 0.4, 0.6, 0.5, 0.7, 0.6, 0.8, 0.9];
 #[path = "../common/mod.rs"]
 mod common;
 
+#[allow(unused_imports)]
+pub use common::Rng;
+
 /// The velocity bounds of the closed-loop tests, the UR5e's joint ranges (elbow +-pi, the rest
 /// +-2 pi) and a workspace box for the base.
 pub fn limits(workspace: [Real; 4]) -> Limits {
