@@ -302,6 +302,42 @@ def test_families_run_every_family_per_seed(standin, tmp_path):
     ]
 
 
+def test_seeds_run_exactly_the_chosen_scenes(standin, tmp_path, capsys):
+    base = ["--max-steps", "40", "--no-progress", "--tiers", "easy", "--variants", "none"]
+    out = tmp_path / "chosen"
+    sb.main([*base, "--seeds", "7", "3", "--out", str(out)])
+    rows = read_csv(out / "episodes.csv")
+    assert [r["seed"] for r in rows] == ["7", "3"]
+    assert [r["scenario"] for r in rows] == ["standin_easy_approach_7", "standin_easy_approach_3"]
+    assert "(seeds chosen: 7, 3)" in (out / "report.md").read_text(encoding="utf-8")
+    # a long list from a file, one argument per line
+    listed = tmp_path / "seeds.txt"
+    listed.write_text("--seeds\n" + "\n".join(map(str, range(20, 30))) + "\n", encoding="utf-8")
+    tasks_seen = []
+    real_run = sb.run_benchmark
+
+    def counting(tasks, out, **kwargs):
+        tasks_seen.extend(t.seed for t in tasks)
+        return real_run(tasks[:1], out, **kwargs)
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(sb, "run_benchmark", counting)
+        sb.main([*base, f"@{listed}", "--out", str(tmp_path / "file")])
+    assert tasks_seen == list(range(20, 30))
+    assert "10 chosen: 20, 21, ..., 29" in (tmp_path / "file" / "report.md").read_text("utf-8")
+    capsys.readouterr()
+    for bad, message in (
+        (["--seeds", "1", "--scenarios", "2"], "--seeds excludes --scenarios and --seed-offset"),
+        (["--seeds", "1", "--seed-offset", "0"], "--seeds excludes --scenarios and --seed-offset"),
+        (["--seeds", "4", "5", "4"], "--seeds given twice: [4]"),
+        (["--scenarios", "0"], "--scenarios must be >= 1, got 0"),
+    ):
+        with pytest.raises(SystemExit):
+            sb.main([*base, *bad, "--out", str(tmp_path / "never")])
+        assert message in capsys.readouterr().err
+    assert not (tmp_path / "never").exists()
+
+
 # ------------------------------------------------------------------------------------ labels
 
 

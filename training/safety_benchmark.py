@@ -468,11 +468,18 @@ def build_tasks(
     seed_offset: int = 0,
     max_steps: int | None = None,
     obstacle_speed: float = 1.0,
+    seeds: Sequence[int] | None = None,
 ) -> list[EpisodeTask]:
-    """Every episode, in the order of the results: tier, seed, family, variant, planner."""
+    """Every episode, in the order of the results: tier, seed, family, variant, planner.
+
+    The seeds are ``seed_offset`` to ``seed_offset + scenarios - 1``, or ``seeds`` when given
+    (then ``scenarios`` and ``seed_offset`` are not used): a rerun of chosen scenes, the ones
+    a change can affect, say.
+    """
     tasks: list[EpisodeTask] = []
+    chosen = list(seeds) if seeds is not None else range(seed_offset, seed_offset + scenarios)
     for tier in tiers:
-        for seed in range(seed_offset, seed_offset + scenarios):
+        for seed in chosen:
             for family in families or [None]:
                 for variant in variants:
                     for planner in planners:
@@ -987,7 +994,8 @@ def write_outputs(
         "```",
         "",
         f"* Scenarios: `{meta.get('generator')}`, {meta.get('scenarios')} per tier "
-        f"(seeds {meta.get('seeds')}), families: {meta.get('families') or 'the generator picks'}; "
+        f"(seeds {_seeds_text(meta.get('seeds'))}), "
+        f"families: {meta.get('families') or 'the generator picks'}; "
         f"step cap: {meta.get('max_steps') or 'the scenario limit'}"
         + (
             f"; obstacle speeds x{meta['obstacle_speed']:g} (a stress test past rule 1)."
@@ -1436,13 +1444,28 @@ def build_parser() -> argparse.ArgumentParser:
     """The command-line interface of :func:`main`."""
     p = argparse.ArgumentParser(
         prog=f"python -m {MODULE}",
+        fromfile_prefix_chars="@",
         description="Generated scenarios x shield variants x nominal planner: collisions, "
         "success, infeasibility, with Wilson intervals.",
         allow_abbrev=False,
     )
     p.add_argument("--tiers", nargs="+", default=list(DEFAULT_TIERS), help="difficulty tiers")
-    p.add_argument("--scenarios", type=int, default=DEFAULT_SCENARIOS, help="scenarios per tier")
-    p.add_argument("--seed-offset", type=int, default=0, help="first scenario seed")
+    p.add_argument(
+        "--scenarios",
+        type=int,
+        default=None,
+        help=f"scenarios per tier (default {DEFAULT_SCENARIOS})",
+    )
+    p.add_argument("--seed-offset", type=int, default=None, help="first scenario seed (default 0)")
+    p.add_argument(
+        "--seeds",
+        nargs="+",
+        type=int,
+        default=None,
+        metavar="SEED",
+        help="exactly these scenario seeds in every tier, instead of --scenarios and "
+        "--seed-offset (a long list: @FILE reads the arguments from FILE, one per line)",
+    )
     p.add_argument(
         "--variants",
         nargs="+",
@@ -1509,6 +1532,17 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _seeds_text(seeds: Any) -> str:
+    """The report's account of the seeds: a range ``[first, last]``, or ``{"chosen": [...]}``
+    given by ``--seeds`` (its length and ends when long)."""
+    if isinstance(seeds, Mapping):
+        chosen = list(seeds.get("chosen") or [])
+        if len(chosen) > 8:
+            return f"{len(chosen)} chosen: {chosen[0]}, {chosen[1]}, ..., {chosen[-1]}"
+        return f"chosen: {', '.join(map(str, chosen))}"
+    return str(seeds)
+
+
 def _check_names(kind: str, given: Sequence[str], valid: Sequence[str]) -> None:
     bad = [g for g in given if g not in valid]
     if bad:
@@ -1521,6 +1555,14 @@ def main(argv: Sequence[str] | None = None) -> Path | dict[str, Any]:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        if args.seeds is not None:
+            if args.scenarios is not None or args.seed_offset is not None:
+                raise ValueError("--seeds excludes --scenarios and --seed-offset")
+            repeated = sorted({s for s in args.seeds if args.seeds.count(s) > 1})
+            if repeated:
+                raise ValueError(f"--seeds given twice: {repeated}")
+        scenarios = DEFAULT_SCENARIOS if args.scenarios is None else args.scenarios
+        seed_offset = 0 if args.seed_offset is None else args.seed_offset
         if args.max_steps is not None and args.max_steps < 1:
             raise ValueError(f"--max-steps must be >= 1, got {args.max_steps}")
         if not (math.isfinite(args.obstacle_speed) and args.obstacle_speed > 0.0):
@@ -1566,8 +1608,8 @@ def main(argv: Sequence[str] | None = None) -> Path | dict[str, Any]:
         elif args.explain is not None:
             raise ValueError(f"--explain needs --replay, got --explain {args.explain}")
         if args.replay is None:
-            if args.scenarios < 1:
-                raise ValueError(f"--scenarios must be >= 1, got {args.scenarios}")
+            if scenarios < 1:
+                raise ValueError(f"--scenarios must be >= 1, got {scenarios}")
             check_workers(args.workers)
             _check_names("tier", args.tiers, difficulties)
             if args.families:
@@ -1588,20 +1630,23 @@ def main(argv: Sequence[str] | None = None) -> Path | dict[str, Any]:
         return record
     tasks = build_tasks(
         list(dict.fromkeys(args.tiers)),
-        args.scenarios,
+        scenarios,
         variants,
         list(dict.fromkeys(args.planner)),
         list(dict.fromkeys(args.families)) if args.families else None,
-        args.seed_offset,
+        seed_offset,
         args.max_steps,
         args.obstacle_speed,
+        args.seeds,
     )
     out = args.out or Path("reports") / f"safety_{datetime.now():%Y%m%d-%H%M%S}"
     meta = {
         "command": ["python", "-m", MODULE, *(argv if argv is not None else sys.argv[1:])],
         "tiers": list(dict.fromkeys(args.tiers)),
-        "scenarios": args.scenarios,
-        "seeds": [args.seed_offset, args.seed_offset + args.scenarios - 1],
+        "scenarios": scenarios if args.seeds is None else len(args.seeds),
+        "seeds": [seed_offset, seed_offset + scenarios - 1]
+        if args.seeds is None
+        else {"chosen": args.seeds},
         "families": args.families,
         "variants": [v.label for v in variants],
         "shield_params": {v.label: v.shield_params for v in variants},
