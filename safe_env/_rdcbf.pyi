@@ -103,6 +103,8 @@ class FilterParams:
     eps_v_along: bool
     backup_direct: bool
     backup_direct_movers: bool
+    backup_graded: bool
+    backup_structures_first: bool
     def __new__(cls, **kwargs: Any) -> FilterParams: ...
     @staticmethod
     def field_names() -> list[str]: ...

@@ -326,9 +326,12 @@ class Shield:
         ``explain_escapes``, docs/architecture.md §6), in its order, without changing the
         filter: dicts with ``velocity`` (the base's (vx, vy), m/s; (0, 0) stands still),
         ``committed`` (the committed escape's slot, which the search from now skips),
-        ``verified``, ``survival`` (s), ``clearance`` (m) and ``blocker``, the name of the
-        obstacle that ends the escape first (None: none does). A diagnostic: why nothing
-        verified at a step, and what closed each way out."""
+        ``verified``, ``survival`` (s), ``clearance`` (m), ``stop``, ``penetration`` (m s,
+        how deep and how long it stays inside the required clearance; what ranks the escapes
+        when every one fails at once) with its parts ``penetration_structures`` and
+        ``penetration_movers``, and ``blocker``, the name of the obstacle that ends the escape
+        first (None: none does). A diagnostic: why nothing verified at a step, and what closed
+        each way out."""
         env = self.env
         q, _ = env.robot_state()
         self.filter.update_obstacles(*env.measured_obstacle_arrays())

@@ -227,8 +227,11 @@ def test_replay_explain_prints_the_escapes_of_each_step_asked(standin, capsys):
         # when there is one, each with its verdict; a verified escape names no blocker.
         assert len(table) in (17, 18)
         for row in table:
-            fields = row.split()  # #, (vx, vy), slot, verified, survival, clearance, blocker
+            # #, (vx, vy), slot, verified, survival, clearance, stops at, depth, blocker
+            fields = row.split()
             assert fields[1].startswith("(") and fields[4] in {"yes", "no"}, row
+            fixed, moving = map(float, fields[-2].split("/"))
+            assert fixed >= 0.0 and moving >= 0.0, row
             if fields[4] == "yes":
                 assert fields[-1] == "-"
     assert "step 30: past the episode's end (8 steps)" in printed

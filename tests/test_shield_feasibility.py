@@ -94,6 +94,14 @@ def test_explain_escapes_reports_the_drive_time_of_an_escape_that_stops_short(en
             )
         # an escape verified straight never reports a stop
         assert all(e["stop"] is None for e in escapes if e["verified"])
+        # a pillar alone: whatever penetrates is the structures' part, and driving into the
+        # pillar penetrates it (the total is the deeper part at each time: here that part)
+        assert all(
+            e["penetration_movers"] == 0.0 and e["penetration"] == e["penetration_structures"]
+            for e in escapes
+        )
+        assert all(e["penetration"] > 0.0 for e in ahead)
+        assert any(e["penetration"] == 0.0 for e in escapes)
 
 
 def test_far_obstacles_leave_both_filters_alike(env):

@@ -396,8 +396,11 @@ impl PyFilter {
     /// `velocity` (the base's (vx, vy), m/s), `committed` (the committed escape's slot),
     /// `verified` (straight, over the horizon), `survival` (s), `clearance` (m), `blocker` (the
     /// index of the obstacle that ends it first, or None) and `stop` (when the straight escape
-    /// fails but stopping short of a structure verifies: the drive time in s, else None). For
-    /// diagnostics.
+    /// fails but stopping short of a structure verifies: the drive time in s, else None), and
+    /// `penetration` (m s: how deep and how long it stays inside the required clearance, what
+    /// ranks the escapes when every one fails at once) with its parts
+    /// `penetration_structures` (the structures and the workspace) and `penetration_movers`.
+    /// For diagnostics.
     #[pyo3(signature = (q, u_nom, dt, obstacles = None))]
     fn explain_escapes<'py>(
         &mut self,
@@ -426,6 +429,9 @@ impl PyFilter {
             d.set_item("clearance", e.verdict.clearance)?;
             d.set_item("blocker", e.blocker)?;
             d.set_item("stop", e.stop)?;
+            d.set_item("penetration", e.penetration.total)?;
+            d.set_item("penetration_structures", e.penetration.structures)?;
+            d.set_item("penetration_movers", e.penetration.movers)?;
             out.append(d)?;
         }
         Ok(out)

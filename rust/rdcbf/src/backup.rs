@@ -92,6 +92,18 @@ impl CapsuleSnapshot {
     }
 }
 
+/// How deep and how long a backup stays inside the required clearance (m s), as
+/// [`CheckSetup::penetration_parts`] measures it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Penetration {
+    /// Over every obstacle and the workspace (the deeper of the two parts at each time).
+    pub total: Real,
+    /// Over the structures (obstacles measured static) and the workspace alone.
+    pub structures: Real,
+    /// Over the moving obstacles alone.
+    pub movers: Real,
+}
+
 /// What the check says of one backup.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Verdict {
@@ -359,9 +371,21 @@ impl CheckSetup<'_> {
     /// the base and behind it, say: running ahead keeps the shortfall, a sidestep out of its
     /// path ends it.
     pub fn penetration(&self, v_b: &Vector3, samples: usize) -> Real {
+        self.penetration_parts(v_b, samples).total
+    }
+
+    /// [`penetration`](Self::penetration) and its two parts: the same sums over the
+    /// structures and the workspace alone (known exactly: the robot's own tube is their only
+    /// uncertainty) and over the moving obstacles alone (their predicted worst case).
+    /// `total` sums the deeper of the two at each time, so it is at most their sum.
+    pub fn penetration_parts(&self, v_b: &Vector3, samples: usize) -> Penetration {
         let samples = samples.max(2);
         let step = (self.horizon - self.t0).max(0.0) / (samples - 1) as Real;
-        let mut total = 0.0;
+        let mut sums = Penetration {
+            total: 0.0,
+            structures: 0.0,
+            movers: 0.0,
+        };
         // The deepest shortfall from a structure so far: the robot cannot pass through one, so
         // a backup that runs into it stays there as deep (the rigid translation alone would
         // let it out on the far side of a thin pillar, as if that cost nothing).
@@ -369,14 +393,17 @@ impl CheckSetup<'_> {
         for k in 0..samples {
             let t = self.t0 + step * k as Real;
             let shape = self.tube_shape(t);
-            let mut worst: Real = stuck;
-            let mut stuck_now = stuck;
+            // The deepest shortfall at `t` from the structures and the workspace, and from
+            // the movers.
+            let mut fixed: Real = stuck;
+            let mut moving: Real = 0.0;
             if let Some((base, [x_min, x_max, y_min, y_max])) = self.workspace {
                 let at = base + v_b * (t - self.t0);
                 let out_x = (x_min - at.x).max(at.x - x_max).max(0.0);
                 let out_y = (y_min - at.y).max(at.y - y_max).max(0.0);
-                worst = worst.max(out_x.hypot(out_y));
+                fixed = fixed.max(out_x.hypot(out_y));
             }
+            let mut stuck_now = stuck;
             for (obs, &eps_v) in self.obstacles.iter().zip(self.eps_v) {
                 let pieces = self.pieces_of(obs);
                 for piece in 0..pieces {
@@ -385,24 +412,31 @@ impl CheckSetup<'_> {
                     for cap in self.capsules {
                         let growth = pr.eps_v * t + pr.swerve(t) + self.tube_at(cap.drift, shape);
                         // The spheres' gap bounds the clearance from below: no shortfall beyond
-                        // what is already counted (for a structure, what it already holds).
-                        let counted = if pr.moving { worst } else { stuck_now };
+                        // what its part already holds.
+                        let counted = if pr.moving { moving } else { stuck_now };
                         if pr.sphere_gap(cap, &offset) - growth >= -counted {
                             continue;
                         }
                         let res = obs.closest_to_segment(&cap.a0, &cap.a1, &offset);
                         let c = res.d2.sqrt() - cap.radius - pr.clear_r - growth;
-                        worst = worst.max(-c);
-                        if !pr.moving {
+                        if pr.moving {
+                            moving = moving.max(-c);
+                        } else {
                             stuck_now = stuck_now.max(-c);
                         }
                     }
                 }
             }
             stuck = stuck_now;
-            total += worst;
+            fixed = fixed.max(stuck_now);
+            sums.total += fixed.max(moving);
+            sums.structures += fixed;
+            sums.movers += moving;
         }
-        total * step
+        sums.total *= step;
+        sums.structures *= step;
+        sums.movers *= step;
+        sums
     }
 
     /// What the check assumes of `obs` (velocity error bound `eps_v` off the along-error
@@ -1249,7 +1283,9 @@ mod tests {
 
     /// Brute force for `penetration`: every pair's exact shortfall at the same sample times,
     /// no sphere bound.
-    fn penetration_by_hand(s: &CheckSetup<'_>, v_b: &Vector3, samples: usize) -> Real {
+    /// `(total, structures, movers)` of [`CheckSetup::penetration_parts`], from the exact
+    /// shortfalls of every pair at every sample (no workspace in these setups).
+    fn penetration_by_hand(s: &CheckSetup<'_>, v_b: &Vector3, samples: usize) -> [Real; 3] {
         let step = (s.horizon - s.t0) / (samples - 1) as Real;
         // Per time, the deepest shortfall of each pair; a structure's counts from then on.
         let shortfall = |k: usize, obs: &Obstacle, eps: Real, cap: &CapsuleSnapshot| {
@@ -1259,27 +1295,32 @@ mod tests {
             let growth = (eps + s.turn * speed) * t + s.tube(cap.drift, t);
             -exact_clearance(cap, obs, &off, margin_of(s, obs), growth)
         };
-        let mut total = 0.0;
+        let mut sums = [0.0; 3];
         for k in 0..samples {
-            let mut worst: Real = 0.0;
+            let (mut fixed, mut moving): (Real, Real) = (0.0, 0.0);
             for (obs, &eps) in s.obstacles.iter().zip(s.eps_v) {
                 let structure = obs.velocity.norm() <= STATIC_SPEED;
                 for cap in s.capsules {
-                    let held = if structure { 0..=k } else { k..=k };
-                    for j in held {
-                        worst = worst.max(shortfall(j, obs, eps, cap));
+                    if structure {
+                        for j in 0..=k {
+                            fixed = fixed.max(shortfall(j, obs, eps, cap));
+                        }
+                    } else {
+                        moving = moving.max(shortfall(k, obs, eps, cap));
                     }
                 }
             }
-            total += worst;
+            sums[0] += fixed.max(moving);
+            sums[1] += fixed;
+            sums[2] += moving;
         }
-        total * step
+        sums.map(|x| x * step)
     }
 
     #[test]
     fn penetration_matches_the_exact_shortfalls_and_is_zero_when_clear() {
         let mut next = uniform(0x51ed_2701_f00d_cafe);
-        let mut positive = 0;
+        let (mut positive, mut both) = (0, 0);
         for _ in 0..300 {
             let caps = [CapsuleSnapshot::new(
                 Point3::new(0.0, 0.0, 0.1),
@@ -1304,8 +1345,16 @@ mod tests {
             };
             let v_b = escape_direction((next() * 16.0) as usize) * next();
             let got = s.penetration(&v_b, 13);
-            let want = penetration_by_hand(&s, &v_b, 13);
+            let [want, structures, movers] = penetration_by_hand(&s, &v_b, 13);
             assert!((got - want).abs() < 1e-12, "{got} against {want}");
+            let parts = s.penetration_parts(&v_b, 13);
+            assert_eq!(parts.total, got);
+            assert!(
+                (parts.structures - structures).abs() < 1e-12,
+                "{parts:?} {structures}"
+            );
+            assert!((parts.movers - movers).abs() < 1e-12, "{parts:?} {movers}");
+            both += usize::from(structures > 0.0 && movers > 0.0);
             positive += usize::from(got > 0.0);
             if got == 0.0 {
                 // no shortfall at any sample: every sampled clearance is kept
@@ -1313,8 +1362,8 @@ mod tests {
             }
         }
         assert!(
-            positive > 50 && positive < 290,
-            "{positive} scenes with a shortfall"
+            positive > 50 && positive < 290 && both > 10,
+            "{positive} scenes with a shortfall, {both} from both parts"
         );
     }
 

@@ -2,8 +2,8 @@
 //! turns a nominal command into the closest command that keeps every barrier.
 
 use crate::backup::{
-    escape_direction, escape_velocity, CapsuleSnapshot, CheckSetup, Verdict, ALONG_PIECES,
-    BACKUP_FEEDBACK_GAIN, ESCAPE_DIRECTIONS,
+    escape_direction, escape_velocity, CapsuleSnapshot, CheckSetup, Penetration, Verdict,
+    ALONG_PIECES, BACKUP_FEEDBACK_GAIN, ESCAPE_DIRECTIONS,
 };
 use crate::barrier::{JointColumns, PhiTerms};
 use crate::error::{ensure_all_finite, ensure_positive, RdcbfError, Result};
@@ -135,6 +135,9 @@ pub struct EscapeVerdict {
     /// When the straight escape is not verified but stopping short of a structure is
     /// ([`FilterParams::backup_stop_share`]): how long (s) that backup drives before it stands.
     pub stop: Option<Real>,
+    /// How deep and how long the escape stays inside the required clearance over the
+    /// horizon (what ranks the escapes when every one fails at once).
+    pub penetration: Penetration,
 }
 
 /// What one filter step did.
@@ -257,6 +260,8 @@ struct BackupState {
     levers: Vec<Real>,
     /// Per obstacle, `eps_v`.
     eps_v: Vec<Real>,
+    /// Per obstacle, a share of `eps_v` (`backup_graded`).
+    eps_v_graded: Vec<Real>,
     /// The escape velocity verified last (the first one tried next).
     committed: Option<Vector3>,
     /// Time since the last reset (s), for the observer's error bound.
@@ -304,6 +309,7 @@ impl Filter {
             next: Vec::with_capacity(n),
             levers: vec![0.0; n],
             eps_v: Vec::with_capacity(32),
+            eps_v_graded: Vec::with_capacity(32),
             committed: None,
             elapsed: 0.0,
         };
@@ -532,33 +538,24 @@ impl Filter {
         let qp_feasible = !outcome.infeasible();
         // The escape with the least penetration, when every escape fails at once and no
         // command keeps every barrier (below).
-        let mut least: Option<(Vector3, Real)> = None;
+        let mut least: Option<(Vector3, (Real, Real))> = None;
         let (v, survival, verified) = match verified {
             Some(v) => (v, now.horizon, true),
             // Nothing verified: the escape that stays clear longest.
             None => {
-                // Ranked by survival, then clearance; the committed escape (the first slot)
-                // counts `backup_hysteresis` longer, so that the choice does not flip step after
-                // step between directions whose survivals differ by less than that.
-                let mut best = (Vector3::zeros(), Real::NEG_INFINITY, Real::NEG_INFINITY);
-                let mut best_survival = Real::NEG_INFINITY;
-                for (k, v) in candidates.iter().enumerate() {
-                    let bonus = if k < skip { p.backup_hysteresis } else { 0.0 };
-                    // A candidate whose survival falls below the best one's cannot win: its
-                    // walk stops there (the ranking is the same as with full walks).
-                    let verdict = now.check(v, best.1 - bonus);
-                    // (An escape that fails at once has nothing to commit to.)
-                    let rank = if verdict.survival > 0.0 {
-                        verdict.survival + bonus
-                    } else {
-                        verdict.survival
-                    };
-                    if (rank, verdict.clearance) > (best.1, best.2) {
-                        best = (*v, rank, verdict.clearance);
-                        best_survival = verdict.survival;
-                    }
-                }
-                best.1 = best_survival;
+                // With `backup_graded`, the escapes verified under the largest share of the
+                // bounds come first: the full bounds' survival is the worst case of every
+                // obstacle at once, and an escape that holds if each errs by half as much is a
+                // better bet than one that survives a little longer in that worst case.
+                let graded = if p.backup_graded {
+                    graded_escape(&now, candidates, &mut b.eps_v_graded)
+                } else {
+                    None
+                };
+                let best = match graded {
+                    Some(pick) => pick,
+                    None => longest_surviving(&now, candidates, skip, p.backup_hysteresis),
+                };
                 // Every escape fails at once (the robot is already within the tolerance and
                 // the tube of something, typically a static structure it passes closely): the
                 // ranking says nothing, and a feasible QP's answer keeps the barrier.
@@ -572,7 +569,7 @@ impl Filter {
                     // and least deep over the horizon replaces it if it does better by that
                     // measure (the QP's answer measured as a base motion, the arm held).
                     for v in candidates {
-                        let depth = now.penetration(v, PENETRATION_SAMPLES);
+                        let depth = penetration_rank(&now, v, p.backup_structures_first);
                         if least.is_none_or(|(_, d)| depth < d) {
                             least = Some((*v, depth));
                         }
@@ -615,7 +612,7 @@ impl Filter {
         };
         if let Some((w, depth)) = least {
             let moved = Vector3::new(u[0] + d_hat[0], u[1] + d_hat[1], 0.0);
-            if depth < now.penetration(&moved, PENETRATION_SAMPLES) {
+            if depth < penetration_rank(&now, &moved, p.backup_structures_first) {
                 b.committed = Some(w);
                 return Ok((command(&w), BackupUse::EscapeUnverified, 0.0));
             }
@@ -700,6 +697,7 @@ impl Filter {
                     verdict,
                     blocker: blocker.map(|(j, _)| j),
                     stop,
+                    penetration: setup.penetration_parts(v, PENETRATION_SAMPLES),
                 }
             })
             .collect();
@@ -1040,6 +1038,79 @@ fn search_from_now<'a>(
     }
 }
 
+/// The escape of `candidates` that stays clear longest under `now`'s bounds, then the one with
+/// the largest clearance: `(v, survival, clearance)`. The first `committed` slots (the escape
+/// committed at the last step) count `hysteresis` longer, so that the choice does not flip step
+/// after step between directions whose survivals differ by less than that; an escape that fails
+/// at once gets no bonus (it has nothing to commit to).
+fn longest_surviving(
+    now: &CheckSetup<'_>,
+    candidates: &[Vector3],
+    committed: usize,
+    hysteresis: Real,
+) -> (Vector3, Real, Real) {
+    let mut best = (Vector3::zeros(), Real::NEG_INFINITY, Real::NEG_INFINITY);
+    let mut best_rank = Real::NEG_INFINITY;
+    for (k, v) in candidates.iter().enumerate() {
+        let bonus = if k < committed { hysteresis } else { 0.0 };
+        // A candidate whose survival falls below the best one's rank cannot win: its walk stops
+        // there (the ranking is the same as with full walks).
+        let verdict = now.check(v, best_rank - bonus);
+        let rank = if verdict.survival > 0.0 {
+            verdict.survival + bonus
+        } else {
+            verdict.survival
+        };
+        if (rank, verdict.clearance) > (best_rank, best.2) {
+            best = (*v, verdict.survival, verdict.clearance);
+            best_rank = rank;
+        }
+    }
+    best
+}
+
+/// The shares of every obstacle's uncertainty under which `backup_graded` looks for an escape
+/// when none verifies under the full bounds, largest first.
+const GRADED_SHARES: [Real; 3] = [0.5, 0.25, 0.125];
+
+/// The escape of `candidates` verified under the largest of [`GRADED_SHARES`] of `now`'s
+/// bounds (each obstacle's `eps_v`, turn share, along-error and acceleration bound scaled by
+/// it; the robot's own tube is kept), the longest-surviving of those under the full bounds
+/// (then the largest clearance): `(v, survival, clearance)` under the full bounds. `None` when
+/// none verifies even under the smallest share. `scratch` holds the scaled `eps_v`.
+fn graded_escape(
+    now: &CheckSetup<'_>,
+    candidates: &[Vector3],
+    scratch: &mut Vec<Real>,
+) -> Option<(Vector3, Real, Real)> {
+    for share in GRADED_SHARES {
+        scratch.clear();
+        scratch.extend(now.eps_v.iter().map(|e| e * share));
+        let shrunk = CheckSetup {
+            eps_v: scratch,
+            turn: now.turn * share,
+            path_turn: now.path_turn * share,
+            along: now.along * share,
+            accel_scale: now.accel_scale * share,
+            ..*now
+        };
+        let mut best: Option<(Vector3, Real, Real)> = None;
+        for v in candidates {
+            if !shrunk.verifies(v) {
+                continue;
+            }
+            let verdict = now.check(v, Real::NEG_INFINITY);
+            if best.is_none_or(|(_, s, c)| (verdict.survival, verdict.clearance) > (s, c)) {
+                best = Some((*v, verdict.survival, verdict.clearance));
+            }
+        }
+        if best.is_some() {
+            return best;
+        }
+    }
+    None
+}
+
 /// The QP's settings for `params`: the paper's shared slack for [`Feasibility::None`], the
 /// lexicographic least violation by priority class otherwise.
 fn qp_settings(params: &FilterParams) -> QpSettings {
@@ -1056,6 +1127,19 @@ fn qp_settings(params: &FilterParams) -> QpSettings {
 /// Times at which [`CheckSetup::penetration`] measures an escape that fails at once (every
 /// 0.083 s over the default 1 s horizon; chosen as every 0.05 s over the 0.6 s it was then).
 const PENETRATION_SAMPLES: usize = 13;
+
+/// What ranks the escapes when every one fails at once (the least first): the penetration
+/// over the horizon ([`CheckSetup::penetration`]), or with `structures_first` its part from the
+/// structures and the workspace, then its part from the movers. A structure's clearance is
+/// known but for the robot's own tube; a mover's shortfall is its predicted worst case.
+fn penetration_rank(now: &CheckSetup<'_>, v: &Vector3, structures_first: bool) -> (Real, Real) {
+    let parts = now.penetration_parts(v, PENETRATION_SAMPLES);
+    if structures_first {
+        (parts.structures, parts.movers)
+    } else {
+        (parts.total, 0.0)
+    }
+}
 
 /// The base speed (m/s) above which a QP answer against the nominal counts as a retreat.
 const HERDED_SPEED: Real = 0.05;

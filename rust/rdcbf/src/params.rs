@@ -256,6 +256,18 @@ pub struct FilterParams {
     /// step (their survivals differ by less than a step), so that the robot stands in a
     /// closing trap instead of leaving it. 0 (the default) ranks by survival alone.
     pub backup_hysteresis: Real,
+    /// How the filter picks an escape when none verifies under the full bounds: `true`
+    /// prefers the escapes verified under the largest share (1/2, 1/4 or 1/8) of every
+    /// obstacle's uncertainty (its `eps_v`, turn share, along-error and acceleration bound),
+    /// the longest-surviving of those under the full bounds; only when none verifies even at
+    /// 1/8 the longest-surviving escape of all. `false` (the default) ranks every escape by
+    /// its survival under the full bounds alone.
+    pub backup_graded: bool,
+    /// How the filter ranks the escapes when every one fails at once (the robot is already
+    /// inside some clearance) and the QP is infeasible: `true` takes the least penetration of
+    /// the structures and the workspace first (known exactly), then the least of the moving
+    /// obstacles (a predicted worst case); `false` (the default) the least of both at once.
+    pub backup_structures_first: bool,
 }
 
 impl Default for FilterParams {
@@ -295,6 +307,8 @@ impl Default for FilterParams {
             backup_direct: true,
             backup_direct_movers: false,
             backup_hysteresis: 0.0,
+            backup_graded: false,
+            backup_structures_first: false,
         }
     }
 }
@@ -448,7 +462,8 @@ pub enum ParamValue<'a> {
     /// A number (every `Real` field).
     Real(Real),
     /// A switch (`self_collision`, `floor`, `joint_limits`, `eps_v_along`,
-    /// `backup_direct`, `backup_direct_movers`).
+    /// `backup_direct`, `backup_direct_movers`, `backup_graded`,
+    /// `backup_structures_first`).
     Bool(bool),
     /// A mode by name (`variant`, `feasibility`).
     Name(&'a str),
@@ -494,7 +509,9 @@ macro_rules! bool_fields {
             joint_limits,
             eps_v_along,
             backup_direct,
-            backup_direct_movers
+            backup_direct_movers,
+            backup_graded,
+            backup_structures_first
         )
     };
 }

@@ -169,6 +169,8 @@ fn valid_params() -> impl Strategy<Value = FilterParams> {
             any::<bool>(),
             any::<bool>(),
             any::<bool>(),
+            any::<bool>(),
+            any::<bool>(),
         ),
         prop::sample::select(Feasibility::ALL.to_vec()),
     )
@@ -197,6 +199,8 @@ fn valid_params() -> impl Strategy<Value = FilterParams> {
                     eps_v_along: flags.3,
                     backup_direct: flags.4,
                     backup_direct_movers: flags.5,
+                    backup_graded: flags.6,
+                    backup_structures_first: flags.7,
                     // alpha, mu and beta chosen to satisfy the theorem for these gammas.
                     alpha: 50.0,
                     mu: 40.0,
@@ -221,6 +225,8 @@ fn any_params() -> impl Strategy<Value = FilterParams> {
         prop::sample::select(Variant::ALL.to_vec()),
         prop::collection::vec(value(), 26),
         (
+            any::<bool>(),
+            any::<bool>(),
             any::<bool>(),
             any::<bool>(),
             any::<bool>(),
@@ -265,6 +271,8 @@ fn any_params() -> impl Strategy<Value = FilterParams> {
             eps_v_along: flags.3,
             backup_direct: flags.4,
             backup_direct_movers: flags.5,
+            backup_graded: flags.6,
+            backup_structures_first: flags.7,
         })
 }
 

@@ -878,3 +878,169 @@ fn backup_hysteresis_keeps_the_committed_unverified_escape_within_its_bonus() {
     println!("{held} held by the bonus, {plain} as without it, {switched} other");
     assert!(held > 0 && plain > 0, "{held} {plain}");
 }
+
+#[test]
+fn backup_graded_prefers_the_escape_verified_under_the_largest_share_of_the_bounds() {
+    // Drawn traps with no escape verified under the full bounds (no structures, so the direct
+    // escape applies): the answer is, among the escapes that verify under the largest share of
+    // the bounds (1/2, 1/4, 1/8) that any does, the longest-surviving under the full bounds.
+    // Which escapes verify under a share is asked of filters whose parameters carry that share
+    // of every uncertainty (eps_v, turn, along-error, acceleration), not of the graded search.
+    let base = |u: &VectorN| Vector3::new(u[0], u[1], 0.0);
+    let (q, qdot) = (start(), VectorN::zeros());
+    let mut u_nom = VectorN::zeros();
+    u_nom[0] = 0.5;
+    let full = FilterParams::default();
+    let scaled = |s: Real| FilterParams {
+        eps_v_abs: full.eps_v_abs * s,
+        eps_v_rel: full.eps_v_rel * s,
+        backup_turn: full.backup_turn * s,
+        backup_path_turn: full.backup_path_turn * s,
+        backup_accel_scale: full.backup_accel_scale * s,
+        ..full
+    };
+    let mut rng = Rng::new(23);
+    let mut at_share = [0usize; 4];
+    let mut changed = 0;
+    for _ in 0..400 {
+        let obs = drawn_trap(&mut rng);
+        let graded = FilterParams {
+            backup_graded: true,
+            ..full
+        };
+        let mut f = new_filter(graded, bounds());
+        let verdicts = f.explain_escapes(&q, &u_nom, &obs, DT).expect("explain");
+        let (u, r) = f.step(&q, &qdot, &u_nom, &obs, DT).expect("step");
+        let mut plain = new_filter(full, bounds());
+        let (u_plain, r_plain) = plain.step(&q, &qdot, &u_nom, &obs, DT).expect("step");
+        let none_verified = verdicts
+            .iter()
+            .all(|e| !e.verdict.verified && e.stop.is_none());
+        let longest = verdicts
+            .iter()
+            .map(|e| e.verdict.survival)
+            .fold(Real::NEG_INFINITY, Real::max);
+        if !none_verified || r.backup == BackupUse::QpVerified || longest <= 0.0 {
+            // Nothing for the graded search to decide: the answer is the plain one.
+            assert_eq!((u, r), (u_plain, r_plain));
+            continue;
+        }
+        let mut expected = None;
+        for (level, s) in [0.5, 0.25, 0.125].into_iter().enumerate() {
+            let g = new_filter(scaled(s), bounds());
+            let shrunk = g.explain_escapes(&q, &u_nom, &obs, DT).expect("explain");
+            assert_eq!(shrunk.len(), verdicts.len());
+            // The first of the best in the search's order (ties: symmetric traps).
+            let key = |k: usize| (verdicts[k].verdict.survival, verdicts[k].verdict.clearance);
+            let best = (0..verdicts.len())
+                .filter(|&k| shrunk[k].verdict.verified)
+                .fold(None, |best: Option<usize>, k| match best {
+                    Some(b) if key(k) <= key(b) => Some(b),
+                    _ => Some(k),
+                });
+            if let Some(k) = best {
+                expected = Some((level, k));
+                break;
+            }
+        }
+        let Some((level, k)) = expected else {
+            // Nothing verifies even under an eighth: the ranking by survival alone.
+            assert_eq!((u, r), (u_plain, r_plain));
+            at_share[3] += 1;
+            continue;
+        };
+        at_share[level] += 1;
+        assert_eq!(r.backup, BackupUse::EscapeUnverified, "{r:?}");
+        let d_hat = f.disturbance_estimate();
+        let applied = base(&u) + Vector3::new(d_hat[0], d_hat[1], 0.0);
+        let chosen = verdicts[k].velocity;
+        assert!(
+            (applied - chosen).norm() < 1e-9,
+            "share {level}: {applied:?} against {chosen:?}: {verdicts:?}"
+        );
+        changed += usize::from(u != u_plain);
+    }
+    println!("verified at 1/2, 1/4, 1/8, none: {at_share:?}; {changed} differ from the plain");
+    assert!(at_share[0] > 0 && changed > 0, "{at_share:?} {changed}");
+}
+
+#[test]
+fn backup_structures_first_ranks_a_structures_penetration_before_a_movers() {
+    // Drawn scenes where every escape fails at once and the QP is infeasible: the robot inside
+    // the clearance of a pillar and of a mover coming at it. The least-penetration escape
+    // answers (unless the QP's answer penetrates less): with `backup_structures_first` the one
+    // with the least penetration of the structures, then of the movers, by the parts
+    // `explain_escapes` reports; without it, the least of both at once.
+    let base = |u: &VectorN| Vector3::new(u[0], u[1], 0.0);
+    let (q, qdot) = (start(), VectorN::zeros());
+    let mut u_nom = VectorN::zeros();
+    u_nom[0] = 0.5;
+    let mut rng = Rng::new(31);
+    let (mut ranked, mut differ, mut qp) = (0, 0, 0);
+    for _ in 0..600 {
+        let mut obs = Vec::new();
+        let angle = rng.uniform(0.0, std::f64::consts::TAU);
+        let r = rng.uniform(0.35, 0.6);
+        obs.push(static_box(r * angle.cos(), r * angle.sin(), 0.05, 0.05));
+        let other = angle + rng.uniform(1.5, 4.7);
+        let d = rng.uniform(0.45, 0.8);
+        let centre = Point3::new(d * other.cos(), d * other.sin(), rng.uniform(0.3, 0.9));
+        let speed = rng.uniform(0.3, 0.9);
+        let velocity = Vector3::new(-other.cos(), -other.sin(), 0.0) * speed;
+        obs.push(Obstacle::sphere(centre, rng.uniform(0.1, 0.2), velocity).expect("sphere"));
+        let mut answers = Vec::new();
+        for first in [false, true] {
+            let p = FilterParams {
+                backup_structures_first: first,
+                ..FilterParams::default()
+            };
+            let mut f = new_filter(p, bounds());
+            let verdicts = f.explain_escapes(&q, &u_nom, &obs, DT).expect("explain");
+            let (u, report) = f.step(&q, &qdot, &u_nom, &obs, DT).expect("step");
+            let d_hat = f.disturbance_estimate();
+            answers.push((
+                verdicts,
+                u,
+                report,
+                base(&u) + Vector3::new(d_hat[0], d_hat[1], 0.0),
+            ));
+        }
+        let (verdicts, _, report, _) = &answers[0];
+        let at_once = verdicts.iter().all(|e| e.verdict.survival <= 0.0);
+        if !(at_once && report.qp_infeasible()) {
+            assert_eq!(
+                answers[0].1, answers[1].1,
+                "the option changes nothing else"
+            );
+            continue;
+        }
+        for (first, (verdicts, _, report, applied)) in [false, true].into_iter().zip(&answers) {
+            assert_eq!(report.backup, BackupUse::EscapeUnverified, "{report:?}");
+            let key = |k: usize| {
+                let e = &verdicts[k].penetration;
+                if first {
+                    (e.structures, e.movers)
+                } else {
+                    (e.total, 0.0)
+                }
+            };
+            let least = (1..verdicts.len()).fold(0, |b, k| if key(k) < key(b) { k } else { b });
+            let candidate = verdicts
+                .iter()
+                .position(|e| (e.velocity - applied).norm() < 1e-9);
+            match candidate {
+                Some(k) => {
+                    assert_eq!(key(k), key(least), "first {first}: {k} against {least}");
+                    ranked += 1;
+                }
+                // The QP's answer, which penetrated less than the least-penetration escape.
+                None => qp += 1,
+            }
+        }
+        differ += usize::from(answers[0].1 != answers[1].1);
+    }
+    println!(
+        "{ranked} ranked answers, {qp} QP answers, {differ} scenes where the option changes it"
+    );
+    assert!(ranked > 20 && differ > 0, "{ranked} {qp} {differ}");
+}
