@@ -732,6 +732,20 @@ fn drawn_trap(rng: &mut Rng) -> Vec<Obstacle> {
     obs
 }
 
+/// The nominal of the escape tests: the base ahead at 0.5 m/s, the arm still.
+fn ahead() -> VectorN {
+    let mut u = VectorN::zeros();
+    u[0] = 0.5;
+    u
+}
+
+/// The base velocity of the filter's answer `u` with the estimated disturbance added back: the
+/// escape velocity it applied, when it applied one as it is.
+fn applied_base(f: &Filter, u: &VectorN) -> Vector3 {
+    let d_hat = f.disturbance_estimate();
+    Vector3::new(u[0] + d_hat[0], u[1] + d_hat[1], 0.0)
+}
+
 #[test]
 fn backup_direct_movers_skips_the_structures_rows_only() {
     // Drawn traps: a closing row of posts, a mover from the side, pillars around the robot.
@@ -806,7 +820,6 @@ fn backup_hysteresis_keeps_the_committed_unverified_escape_within_its_bonus() {
     // escape verified, the answer is the escape the rule picks from the independently
     // reported verdicts: the committed one (the first slot) ranks `backup_hysteresis` longer.
     let h = 0.1;
-    let base = |u: &VectorN| Vector3::new(u[0], u[1], 0.0);
     let mut rng = Rng::new(11);
     let (mut held, mut switched, mut plain) = (0, 0, 0);
     for _ in 0..300 {
@@ -817,8 +830,7 @@ fn backup_hysteresis_keeps_the_committed_unverified_escape_within_its_bonus() {
         };
         let mut f = new_filter(p, bounds());
         let (q, qdot) = (start(), VectorN::zeros());
-        let mut u_nom = VectorN::zeros();
-        u_nom[0] = 0.5;
+        let u_nom = ahead();
         let (u1, _) = f.step(&q, &qdot, &u_nom, &obs, DT).expect("step");
         let q2 = q + u1 * DT;
         let moved: Vec<Obstacle> = obs
@@ -861,8 +873,7 @@ fn backup_hysteresis_keeps_the_committed_unverified_escape_within_its_bonus() {
             })
         };
         let chosen = verdicts[pick(h)].velocity;
-        let d_hat = f.disturbance_estimate();
-        let applied = base(&u2) + Vector3::new(d_hat[0], d_hat[1], 0.0);
+        let applied = applied_base(&f, &u2);
         assert!(
             (applied - chosen).norm() < 1e-9,
             "{applied:?} against {chosen:?}: {verdicts:?}"
@@ -886,10 +897,8 @@ fn backup_graded_prefers_the_escape_verified_under_the_largest_share_of_the_boun
     // the bounds (1/2, 1/4, 1/8) that any does, the longest-surviving under the full bounds.
     // Which escapes verify under a share is asked of filters whose parameters carry that share
     // of every uncertainty (eps_v, turn, along-error, acceleration), not of the graded search.
-    let base = |u: &VectorN| Vector3::new(u[0], u[1], 0.0);
     let (q, qdot) = (start(), VectorN::zeros());
-    let mut u_nom = VectorN::zeros();
-    u_nom[0] = 0.5;
+    let u_nom = ahead();
     let full = FilterParams::default();
     let scaled = |s: Real| FilterParams {
         eps_v_abs: full.eps_v_abs * s,
@@ -951,8 +960,7 @@ fn backup_graded_prefers_the_escape_verified_under_the_largest_share_of_the_boun
         };
         at_share[level] += 1;
         assert_eq!(r.backup, BackupUse::EscapeUnverified, "{r:?}");
-        let d_hat = f.disturbance_estimate();
-        let applied = base(&u) + Vector3::new(d_hat[0], d_hat[1], 0.0);
+        let applied = applied_base(&f, &u);
         let chosen = verdicts[k].velocity;
         assert!(
             (applied - chosen).norm() < 1e-9,
@@ -971,10 +979,8 @@ fn backup_structures_first_ranks_a_structures_penetration_before_a_movers() {
     // answers (unless the QP's answer penetrates less): with `backup_structures_first` the one
     // with the least penetration of the structures, then of the movers, by the parts
     // `explain_escapes` reports; without it, the least of both at once.
-    let base = |u: &VectorN| Vector3::new(u[0], u[1], 0.0);
     let (q, qdot) = (start(), VectorN::zeros());
-    let mut u_nom = VectorN::zeros();
-    u_nom[0] = 0.5;
+    let u_nom = ahead();
     let mut rng = Rng::new(31);
     let (mut ranked, mut differ, mut qp) = (0, 0, 0);
     for _ in 0..600 {
@@ -997,13 +1003,8 @@ fn backup_structures_first_ranks_a_structures_penetration_before_a_movers() {
             let mut f = new_filter(p, bounds());
             let verdicts = f.explain_escapes(&q, &u_nom, &obs, DT).expect("explain");
             let (u, report) = f.step(&q, &qdot, &u_nom, &obs, DT).expect("step");
-            let d_hat = f.disturbance_estimate();
-            answers.push((
-                verdicts,
-                u,
-                report,
-                base(&u) + Vector3::new(d_hat[0], d_hat[1], 0.0),
-            ));
+            let applied = applied_base(&f, &u);
+            answers.push((verdicts, u, report, applied));
         }
         let (verdicts, _, report, _) = &answers[0];
         let at_once = verdicts.iter().all(|e| e.verdict.survival <= 0.0);
