@@ -746,6 +746,15 @@ fn applied_base(f: &Filter, u: &VectorN) -> Vector3 {
     Vector3::new(u[0] + d_hat[0], u[1] + d_hat[1], 0.0)
 }
 
+/// Whether the search from now ranks unverified escapes by survival: none verifies (nor stops
+/// short of a structure), and not every one fails at once.
+fn ranks_unverified(verdicts: &[rdcbf::filter::EscapeVerdict]) -> bool {
+    let none_verified = verdicts
+        .iter()
+        .all(|e| !e.verdict.verified && e.stop.is_none());
+    none_verified && verdicts.iter().any(|e| e.verdict.survival > 0.0)
+}
+
 #[test]
 fn backup_direct_movers_skips_the_structures_rows_only() {
     // Drawn traps: a closing row of posts, a mover from the side, pillars around the robot.
@@ -842,16 +851,9 @@ fn backup_hysteresis_keeps_the_committed_unverified_escape_within_its_bonus() {
             .collect();
         let verdicts = f.explain_escapes(&q2, &u_nom, &moved, DT).expect("explain");
         let (u2, r2) = f.step(&q2, &u1, &u_nom, &moved, DT).expect("step");
-        let none_verified = verdicts
-            .iter()
-            .all(|e| !e.verdict.verified && e.stop.is_none());
-        let longest = verdicts
-            .iter()
-            .map(|e| e.verdict.survival)
-            .fold(Real::NEG_INFINITY, Real::max);
         // (The QP's answer may still verify from the next state; an escape that fails at once
         // everywhere goes to the least-penetration rule.)
-        if !none_verified || r2.backup == BackupUse::QpVerified || longest <= 0.0 {
+        if !ranks_unverified(&verdicts) || r2.backup == BackupUse::QpVerified {
             continue;
         }
         assert_eq!(r2.backup, BackupUse::EscapeUnverified, "{r2:?}");
@@ -922,14 +924,7 @@ fn backup_graded_prefers_the_escape_verified_under_the_largest_share_of_the_boun
         let (u, r) = f.step(&q, &qdot, &u_nom, &obs, DT).expect("step");
         let mut plain = new_filter(full, bounds());
         let (u_plain, r_plain) = plain.step(&q, &qdot, &u_nom, &obs, DT).expect("step");
-        let none_verified = verdicts
-            .iter()
-            .all(|e| !e.verdict.verified && e.stop.is_none());
-        let longest = verdicts
-            .iter()
-            .map(|e| e.verdict.survival)
-            .fold(Real::NEG_INFINITY, Real::max);
-        if !none_verified || r.backup == BackupUse::QpVerified || longest <= 0.0 {
+        if !ranks_unverified(&verdicts) || r.backup == BackupUse::QpVerified {
             // Nothing for the graded search to decide: the answer is the plain one.
             assert_eq!((u, r), (u_plain, r_plain));
             continue;
