@@ -1380,20 +1380,22 @@ def format_detail(steps: Sequence[Mapping[str, Any]], first: int, last: int) -> 
 
 def format_escapes(step: int, escapes: Sequence[Mapping[str, Any]]) -> str:
     """The table of one step's escapes (``explain_escapes``): each candidate in the
-    gatekeeper's order, its verdict from now, its penetration over the horizon from the
-    structures (and the workspace) and from the movers (m s; what ranks the escapes when every
-    one fails at once), the obstacle that ends it first and, where the straight escape fails
-    but stopping short of a structure verifies, when that one stops."""
+    gatekeeper's order, its verdict from now, the largest share of the obstacles' uncertainty
+    it verifies under when it does not under the full bounds, its penetration over the horizon
+    from the structures (and the workspace) and from the movers (m s; what ranks the escapes
+    when every one fails at once), the obstacle that ends it first and, where the straight
+    escape fails but stopping short of a structure verifies, when that one stops."""
     lines = [
         f"step {step}: the escapes from now, in the order they are tried (the committed slot "
         "is skipped by the search from now)",
         f"{'#':>3}  {'velocity':<16} {'slot':<10} {'verified':<9} {'survival':>9} "
-        f"{'clearance':>10} {'stops at':>9} {'depth fixed/moving':>19}  blocker",
+        f"{'clearance':>10} {'stops at':>9} {'share':>6} {'depth fixed/moving':>19}  blocker",
     ]
     for k, e in enumerate(escapes):
         vx, vy = e["velocity"]
         clearance = e["clearance"]
         stop = e.get("stop")
+        share = "-" if e.get("graded_share") is None else f"{e['graded_share']:g}"
         depth = (
             f"{e['penetration_structures']:.4f}/{e['penetration_movers']:.4f}"
             if "penetration_movers" in e
@@ -1403,7 +1405,8 @@ def format_escapes(step: int, escapes: Sequence[Mapping[str, Any]]) -> str:
             f"{k:>3}  {f'({vx:+.2f}, {vy:+.2f})':<16} "
             f"{'committed' if e['committed'] else '-':<10} {'yes' if e['verified'] else 'no':<9} "
             f"{e['survival']:>9.3f} {'-' if math.isinf(clearance) else f'{clearance:.4f}':>10} "
-            f"{'-' if stop is None else f'{stop:.3f}':>9} {depth:>19}  {e['blocker'] or '-'}"
+            f"{'-' if stop is None else f'{stop:.3f}':>9} {share:>6} {depth:>19}  "
+            f"{e['blocker'] or '-'}"
         )
     return "\n".join(lines)
 

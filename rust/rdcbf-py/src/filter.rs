@@ -399,8 +399,9 @@ impl PyFilter {
     /// fails but stopping short of a structure verifies: the drive time in s, else None), and
     /// `penetration` (m s: how deep and how long it stays inside the required clearance, what
     /// ranks the escapes when every one fails at once) with its parts
-    /// `penetration_structures` (the structures and the workspace) and `penetration_movers`.
-    /// For diagnostics.
+    /// `penetration_structures` (the structures and the workspace) and `penetration_movers`,
+    /// and `graded_share` (for an unverified escape, the largest share of the obstacles'
+    /// uncertainty, of 1/2, 1/4 and 1/8, under which it verifies, else None). For diagnostics.
     #[pyo3(signature = (q, u_nom, dt, obstacles = None))]
     fn explain_escapes<'py>(
         &mut self,
@@ -432,6 +433,7 @@ impl PyFilter {
             d.set_item("penetration", e.penetration.total)?;
             d.set_item("penetration_structures", e.penetration.structures)?;
             d.set_item("penetration_movers", e.penetration.movers)?;
+            d.set_item("graded_share", e.graded_share)?;
             out.append(d)?;
         }
         Ok(out)

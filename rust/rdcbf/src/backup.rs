@@ -177,7 +177,7 @@ pub struct CheckSetup<'a> {
     pub workspace: Option<(Point3, [Real; 4])>,
 }
 
-impl CheckSetup<'_> {
+impl<'a> CheckSetup<'a> {
     /// How far (m) a capsule drifting at most at `drift` m/s may be from the rigid translation
     /// at time `t` (s from now) under the feedback of gain `tube_gain`.
     pub fn tube(&self, drift: Real, t: Real) -> Real {
@@ -207,6 +207,28 @@ impl CheckSetup<'_> {
             drift * shape / self.tube_gain
         } else {
             drift * shape
+        }
+    }
+
+    /// This check with `share` (in `[0, 1]`) of every obstacle's uncertainty: its velocity
+    /// error (`scaled_eps_v`, which the caller fills with each `eps_v` times `share`), the
+    /// turn shares, the along-error and the acceleration bounds. The robot's own tube, the
+    /// margins and the tolerance are kept. At share 1 it is this check.
+    pub fn with_uncertainty_share<'b>(
+        &self,
+        share: Real,
+        scaled_eps_v: &'b [Real],
+    ) -> CheckSetup<'b>
+    where
+        'a: 'b,
+    {
+        CheckSetup {
+            eps_v: scaled_eps_v,
+            turn: self.turn * share,
+            path_turn: self.path_turn * share,
+            along: self.along * share,
+            accel_scale: self.accel_scale * share,
+            ..*self
         }
     }
 

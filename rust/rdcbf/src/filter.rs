@@ -138,6 +138,11 @@ pub struct EscapeVerdict {
     /// How deep and how long the escape stays inside the required clearance over the
     /// horizon (what ranks the escapes when every one fails at once).
     pub penetration: Penetration,
+    /// For an escape not verified under the full bounds: the largest share of every
+    /// obstacle's uncertainty under which it verifies (of 1/2, 1/4 and 1/8; what
+    /// [`FilterParams::backup_graded`] ranks by), `None` when it does under none of them or
+    /// under the full bounds.
+    pub graded_share: Option<Real>,
 }
 
 /// What one filter step did.
@@ -668,6 +673,7 @@ impl Filter {
             .workspace
             .map(|w| (Point3::new(q[0], q[1], 0.0), w));
         let setup = search_from_now(&p, &now, obstacles, &eps_v, workspace);
+        let mut scratch = Vec::new();
         let out = buffer[..n]
             .iter()
             .enumerate()
@@ -698,6 +704,13 @@ impl Filter {
                     blocker: blocker.map(|(j, _)| j),
                     stop,
                     penetration: setup.penetration_parts(v, PENETRATION_SAMPLES),
+                    graded_share: if verdict.verified {
+                        None
+                    } else {
+                        GRADED_SHARES
+                            .into_iter()
+                            .find(|&share| shrink(&setup, share, &mut scratch).verifies(v))
+                    },
                 }
             })
             .collect();
@@ -1074,26 +1087,17 @@ fn longest_surviving(
 const GRADED_SHARES: [Real; 3] = [0.5, 0.25, 0.125];
 
 /// The escape of `candidates` verified under the largest of [`GRADED_SHARES`] of `now`'s
-/// bounds (each obstacle's `eps_v`, turn share, along-error and acceleration bound scaled by
-/// it; the robot's own tube is kept), the longest-surviving of those under the full bounds
-/// (then the largest clearance): `(v, survival, clearance)` under the full bounds. `None` when
-/// none verifies even under the smallest share. `scratch` holds the scaled `eps_v`.
+/// uncertainty ([`CheckSetup::with_uncertainty_share`]), the longest-surviving of those under
+/// the full bounds (then the largest clearance): `(v, survival, clearance)` under the full
+/// bounds. `None` when none verifies even under the smallest share. `scratch` holds the scaled
+/// `eps_v`.
 fn graded_escape(
     now: &CheckSetup<'_>,
     candidates: &[Vector3],
     scratch: &mut Vec<Real>,
 ) -> Option<(Vector3, Real, Real)> {
     for share in GRADED_SHARES {
-        scratch.clear();
-        scratch.extend(now.eps_v.iter().map(|e| e * share));
-        let shrunk = CheckSetup {
-            eps_v: scratch,
-            turn: now.turn * share,
-            path_turn: now.path_turn * share,
-            along: now.along * share,
-            accel_scale: now.accel_scale * share,
-            ..*now
-        };
+        let shrunk = shrink(now, share, scratch);
         let mut best: Option<(Vector3, Real, Real)> = None;
         for v in candidates {
             if !shrunk.verifies(v) {
@@ -1109,6 +1113,13 @@ fn graded_escape(
         }
     }
     None
+}
+
+/// `now` with `share` of its uncertainty, its scaled `eps_v` written to `scratch`.
+fn shrink<'b>(now: &CheckSetup<'b>, share: Real, scratch: &'b mut Vec<Real>) -> CheckSetup<'b> {
+    scratch.clear();
+    scratch.extend(now.eps_v.iter().map(|e| e * share));
+    now.with_uncertainty_share(share, scratch)
 }
 
 /// The QP's settings for `params`: the paper's shared slack for [`Feasibility::None`], the

@@ -256,12 +256,13 @@ pub struct FilterParams {
     /// step (their survivals differ by less than a step), so that the robot stands in a
     /// closing trap instead of leaving it. 0 (the default) ranks by survival alone.
     pub backup_hysteresis: Real,
-    /// How the filter picks an escape when none verifies under the full bounds: `true`
-    /// prefers the escapes verified under the largest share (1/2, 1/4 or 1/8) of every
-    /// obstacle's uncertainty (its `eps_v`, turn share, along-error and acceleration bound),
-    /// the longest-surviving of those under the full bounds; only when none verifies even at
-    /// 1/8 the longest-surviving escape of all. `false` (the default) ranks every escape by
-    /// its survival under the full bounds alone.
+    /// How the filter picks an escape when none verifies under the full bounds: `true` (the
+    /// default since 2026-12-17, late night) prefers the escapes verified under the largest
+    /// share (1/2, 1/4 or 1/8) of every obstacle's uncertainty (its `eps_v`, turn share,
+    /// along-error and acceleration bound), the longest-surviving of those under the full
+    /// bounds; only when none verifies even at 1/8 the longest-surviving escape of all (which
+    /// `backup_hysteresis` then refines). `false` ranks every escape by its survival under the
+    /// full bounds alone.
     pub backup_graded: bool,
     /// How the filter ranks the escapes when every one fails at once (the robot is already
     /// inside some clearance) and the QP is infeasible: `true` takes the least penetration of
@@ -307,7 +308,7 @@ impl Default for FilterParams {
             backup_direct: true,
             backup_direct_movers: false,
             backup_hysteresis: 0.0,
-            backup_graded: false,
+            backup_graded: true,
             backup_structures_first: false,
         }
     }

@@ -833,8 +833,11 @@ fn backup_hysteresis_keeps_the_committed_unverified_escape_within_its_bonus() {
     let (mut held, mut switched, mut plain) = (0, 0, 0);
     for _ in 0..300 {
         let obs = drawn_trap(&mut rng);
+        // (The hysteresis ranks the longest-surviving escapes, which backup_graded comes
+        // before.)
         let p = FilterParams {
             backup_hysteresis: h,
+            backup_graded: false,
             ..FilterParams::default()
         };
         let mut f = new_filter(p, bounds());
@@ -901,7 +904,10 @@ fn backup_graded_prefers_the_escape_verified_under_the_largest_share_of_the_boun
     // of every uncertainty (eps_v, turn, along-error, acceleration), not of the graded search.
     let (q, qdot) = (start(), VectorN::zeros());
     let u_nom = ahead();
-    let full = FilterParams::default();
+    let full = FilterParams {
+        backup_graded: false,
+        ..FilterParams::default()
+    };
     let scaled = |s: Real| FilterParams {
         eps_v_abs: full.eps_v_abs * s,
         eps_v_rel: full.eps_v_rel * s,
@@ -929,11 +935,25 @@ fn backup_graded_prefers_the_escape_verified_under_the_largest_share_of_the_boun
             assert_eq!((u, r), (u_plain, r_plain));
             continue;
         }
+        let shares = [0.5, 0.25, 0.125];
+        let shrunk: Vec<_> = shares
+            .iter()
+            .map(|&s| {
+                let g = new_filter(scaled(s), bounds());
+                let e = g.explain_escapes(&q, &u_nom, &obs, DT).expect("explain");
+                assert_eq!(e.len(), verdicts.len());
+                e
+            })
+            .collect();
+        // What explain_escapes reports of each escape: the largest share it verifies under.
+        for (k, e) in verdicts.iter().enumerate() {
+            let want = (0..3)
+                .find(|&l| shrunk[l][k].verdict.verified)
+                .map(|l| shares[l]);
+            assert_eq!(e.graded_share, want, "escape {k}");
+        }
         let mut expected = None;
-        for (level, s) in [0.5, 0.25, 0.125].into_iter().enumerate() {
-            let g = new_filter(scaled(s), bounds());
-            let shrunk = g.explain_escapes(&q, &u_nom, &obs, DT).expect("explain");
-            assert_eq!(shrunk.len(), verdicts.len());
+        for (level, shrunk) in shrunk.iter().enumerate() {
             // The first of the best in the search's order (ties: symmetric traps).
             let key = |k: usize| (verdicts[k].verdict.survival, verdicts[k].verdict.clearance);
             let best = (0..verdicts.len())

@@ -1,0 +1,96 @@
+"""training.rerun_pool on hand-made report folders: the seeds of the unverified scenes, the
+pooled comparison (the baseline's records standing in where nothing was rerun), its checks."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from training import rerun_pool as rp
+
+
+def record(seed: int, variant: str, *, collided=False, unverified=0, steps=100, tier="hard"):
+    return {
+        "tier": tier,
+        "seed": seed,
+        "variant": variant,
+        "success": not collided,
+        "collided": collided,
+        "collision_steps": 3 if collided else 0,
+        "timed_out": False,
+        "steps": steps,
+        "min_distance": 0.05,
+        "h_min": float("nan") if seed == 4 else 0.01,
+        "infeasible_steps": 0,
+        "backup_steps": 0,
+        "unverified_steps": unverified,
+    }
+
+
+def write_run(folder: Path, records: list[dict]) -> Path:
+    folder.mkdir(parents=True)
+    text = "".join(json.dumps(r).replace("NaN", "null") + "\n" for r in records)
+    (folder / "episodes.jsonl").write_text(text, encoding="utf-8")
+    return folder
+
+
+@pytest.fixture
+def baseline(tmp_path) -> Path:
+    # seeds 0-5 of the hard tier; 1, 2 and 5 had unverified steps; 1 and 5 collided. A second
+    # variant in the same run must be told apart by its label.
+    runs = [
+        record(s, "rdcbf", collided=s in (1, 5), unverified=9 * (s in (1, 2, 5))) for s in range(6)
+    ]
+    runs += [record(s, "rdcbf:gamma=2", collided=True) for s in range(6)]
+    return write_run(tmp_path / "base", runs)
+
+
+def test_seeds_of_the_unverified_scenes(baseline, tmp_path, capsys):
+    out = tmp_path / "seeds.txt"
+    rp.main(["seeds", f"{baseline}:rdcbf", "--tier", "hard", "--out", str(out)])
+    assert out.read_text("utf-8").split() == ["--seeds", "1", "2", "5"]
+    with pytest.raises(SystemExit):
+        rp.main(["seeds", str(baseline), "--tier", "hard", "--out", str(out)])
+    assert "name one as" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        rp.main(["seeds", f"{baseline}:nope", "--tier", "hard", "--out", str(out)])
+    assert "has no variant 'nope'" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        rp.main(["seeds", f"{baseline}:rdcbf", "--tier", "easy", "--out", str(out)])
+    assert "no easy episode with unverified steps" in capsys.readouterr().err
+
+
+def test_compare_pools_the_rerun_with_the_baseline(baseline, tmp_path, capsys):
+    new = "rdcbf:backup_graded=false"
+    # the rerun clears 1, keeps 5, adds 2; seed 4 (no unverified steps) reproduced, NaN and all
+    rerun = write_run(
+        tmp_path / "rerun",
+        [
+            record(1, new, unverified=4),
+            record(2, new, collided=True, unverified=9),
+            record(5, new, collided=True, unverified=9),
+            record(4, new),
+        ],
+    )
+    (row,) = rp.main(["compare", f"{baseline}:rdcbf", "--rerun", str(rerun)])
+    assert row["scenes"] == 6 and row["rerun"] == 4 and row["missing"] == 0
+    assert row["collided"] == (2, 2) and row["success"] == (4, 4)
+    assert row["only_baseline"] == [1] and row["only_variant"] == [2]
+    assert row["p"] == 1.0 and row["differ_untouched"] == []
+    printed = capsys.readouterr().out
+    assert "| hard | `rdcbf:backup_graded=false` | 6 (4) | 2 -> 2 | 4 -> 4 |" in printed
+    # a rerun of an untouched scene that changed is reported; unrerun unverified scenes counted
+    changed = write_run(tmp_path / "changed", [record(3, new, steps=99), record(1, new)])
+    (row,) = rp.compare(rp.load_baseline([f"{baseline}:rdcbf"]), rp._records(changed))
+    assert row["differ_untouched"] == [3] and row["missing"] == 2
+    assert "not confined to the branch" in rp.format_rows([row])
+    # scenes outside the baseline are refused
+    stray = write_run(tmp_path / "stray", [record(7, new)])
+    with pytest.raises(SystemExit):
+        rp.main(["compare", f"{baseline}:rdcbf", "--rerun", str(stray)])
+    assert "outside the baseline: [7]" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        rp.main(["compare", f"{baseline}:rdcbf", "--rerun", str(tmp_path / "absent")])
+    assert "has no episodes.jsonl" in capsys.readouterr().err

@@ -1,0 +1,200 @@
+"""A paired comparison of a change to the shield's unverified escape, at a fraction of the cost.
+
+The gatekeeper's unverified branch (docs/architecture.md §6, step 5) runs only at steps where
+no escape verifies. A change confined to it leaves every episode without such a step
+bit-identical, so a paired comparison over a whole range of scenes needs the new variant only
+on the scenes where the baseline had unverified steps (about 5 % of hard scenes): its records
+there, the baseline's records everywhere else.
+
+Two steps, on report folders of ``training.safety_benchmark``:
+
+    python -m training.rerun_pool seeds RUN[:LABEL] ... --tier hard --out seeds.txt
+    python -m training.safety_benchmark --tiers hard @seeds.txt --variants NEW --out rerun
+    python -m training.rerun_pool compare RUN[:LABEL] ... --rerun rerun
+
+``RUN:LABEL`` names the baseline variant of each run (needed when a run holds several). The
+claim that untouched episodes stay bit-identical is the caller's to check (rerun a sample of
+them with the baseline itself: ``compare`` then reports every field equal or lists the ones
+that differ).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from training.safety_benchmark import mcnemar_p
+
+MODULE = "training.rerun_pool"
+
+#: The fields of an episode record that a rerun must reproduce to the bit (timings excluded).
+SAME_FIELDS = (
+    "success",
+    "collided",
+    "collision_steps",
+    "timed_out",
+    "steps",
+    "min_distance",
+    "h_min",
+    "infeasible_steps",
+    "backup_steps",
+    "unverified_steps",
+)
+
+
+def _records(folder: Path) -> list[dict[str, Any]]:
+    path = folder / "episodes.jsonl"
+    if not path.is_file():
+        raise ValueError(f"{folder} has no episodes.jsonl (not a safety_benchmark report folder)")
+    with open(path, encoding="utf-8") as f:
+        return [json.loads(line) for line in f if line.strip()]
+
+
+def load_baseline(specs: Sequence[str]) -> dict[tuple[str, int], dict[str, Any]]:
+    """The baseline's records by ``(tier, seed)`` from ``RUN[:LABEL]`` specs (a later run's
+    record of the same scene replaces an earlier one's)."""
+    out: dict[tuple[str, int], dict[str, Any]] = {}
+    for spec in specs:
+        folder, _, label = spec.partition(":")
+        records = _records(Path(folder))
+        labels = sorted({str(r["variant"]) for r in records})
+        if not label:
+            if len(labels) != 1:
+                raise ValueError(f"{folder} holds variants {labels}: name one as {folder}:LABEL")
+            label = labels[0]
+        elif label not in labels:
+            raise ValueError(f"{folder} has no variant {label!r}; it holds {labels}")
+        for r in records:
+            if r["variant"] == label:
+                out[(str(r["tier"]), int(r["seed"]))] = r
+    return out
+
+
+def unverified_seeds(baseline: Mapping[tuple[str, int], Mapping[str, Any]], tier: str) -> list[int]:
+    """The seeds of ``tier`` whose baseline episode had unverified steps, in order."""
+    return sorted(s for (t, s), r in baseline.items() if t == tier and r["unverified_steps"] > 0)
+
+
+def compare(
+    baseline: Mapping[tuple[str, int], Mapping[str, Any]],
+    rerun: Sequence[Mapping[str, Any]],
+) -> list[dict[str, Any]]:
+    """Per tier and rerun variant, over every baseline scene of the tier: the baseline's and the
+    variant's collided, success and timeout counts, the seeds only one of them collided in and
+    McNemar's exact p of that split, how many of the baseline's unverified scenes the rerun
+    lacks, and the reruns of scenes without unverified steps that differ from the baseline in
+    a field of :data:`SAME_FIELDS` (for a change confined to the unverified branch, none)."""
+    rows = []
+    for tier, variant in dict.fromkeys((str(r["tier"]), str(r["variant"])) for r in rerun):
+        mine = {int(r["seed"]): r for r in rerun if r["tier"] == tier and r["variant"] == variant}
+        seeds = sorted(s for (t, s) in baseline if t == tier)
+        if not seeds:
+            raise ValueError(f"the baseline has no {tier} scenes for the rerun's {variant!r}")
+        strays = sorted(set(mine) - set(seeds))
+        if strays:
+            raise ValueError(f"rerun {tier} seeds outside the baseline: {strays[:10]}")
+        old = {s: baseline[(tier, s)] for s in seeds}
+        new = {s: mine.get(s, old[s]) for s in seeds}
+        differ = [
+            s
+            for s in mine
+            if old[s]["unverified_steps"] == 0
+            and any(not _same(old[s][f], mine[s][f]) for f in SAME_FIELDS)
+        ]
+        only_old = [s for s in seeds if old[s]["collided"] and not new[s]["collided"]]
+        only_new = [s for s in seeds if new[s]["collided"] and not old[s]["collided"]]
+        rows.append(
+            {
+                "tier": tier,
+                "variant": variant,
+                "scenes": len(seeds),
+                "rerun": len(mine),
+                "missing": len(set(unverified_seeds(baseline, tier)) - set(mine)),
+                "collided": (_count(old, "collided"), _count(new, "collided")),
+                "success": (_count(old, "success"), _count(new, "success")),
+                "timeouts": (_count(old, "timed_out"), _count(new, "timed_out")),
+                "only_baseline": only_old,
+                "only_variant": only_new,
+                "p": mcnemar_p(len(only_old), len(only_new)),
+                "differ_untouched": sorted(differ),
+            }
+        )
+    return rows
+
+
+def _same(a: Any, b: Any) -> bool:
+    if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
+        return True
+    return a == b
+
+
+def _count(records: Mapping[int, Mapping[str, Any]], field: str) -> int:
+    return sum(bool(r[field]) for r in records.values())
+
+
+def format_rows(rows: Sequence[Mapping[str, Any]]) -> str:
+    """The comparison as a markdown table and the seeds behind it."""
+    lines = [
+        "| tier | variant | scenes (rerun) | collided | success | timeouts | McNemar p |",
+        "|---|---|---:|---:|---:|---:|---:|",
+    ]
+    notes = []
+    for r in rows:
+        pair = {k: f"{r[k][0]} -> {r[k][1]}" for k in ("collided", "success", "timeouts")}
+        lines.append(
+            f"| {r['tier']} | `{r['variant']}` | {r['scenes']} ({r['rerun']}) | "
+            f"{pair['collided']} | {pair['success']} | {pair['timeouts']} | {r['p']:.3g} |"
+        )
+        notes.append(
+            f"- {r['tier']} `{r['variant']}`: collided only with the baseline "
+            f"{r['only_baseline']}, only with the variant {r['only_variant']}"
+        )
+        if r["missing"]:
+            notes.append(f"  - {r['missing']} of the baseline's unverified scenes not rerun yet")
+        if r["differ_untouched"]:
+            notes.append(
+                f"  - reruns without unverified steps that differ from the baseline: "
+                f"{r['differ_untouched'][:20]} (the change is not confined to the branch)"
+            )
+    return "\n".join([*lines, "", *notes])
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog=f"python -m {MODULE}", description=__doc__.split("\n")[0])
+    sub = p.add_subparsers(dest="command", required=True)
+    s = sub.add_parser("seeds", help="write the baseline's unverified scenes as an @file")
+    s.add_argument("runs", nargs="+", metavar="RUN[:LABEL]")
+    s.add_argument("--tier", required=True)
+    s.add_argument("--out", type=Path, required=True)
+    c = sub.add_parser("compare", help="the pooled paired comparison")
+    c.add_argument("runs", nargs="+", metavar="RUN[:LABEL]")
+    c.add_argument("--rerun", nargs="+", type=Path, required=True, metavar="DIR")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]] | Path:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        baseline = load_baseline(args.runs)
+        if args.command == "seeds":
+            seeds = unverified_seeds(baseline, args.tier)
+            if not seeds:
+                raise ValueError(f"the baseline has no {args.tier} episode with unverified steps")
+            args.out.write_text("--seeds\n" + "\n".join(map(str, seeds)) + "\n", "utf-8")
+            print(f"{len(seeds)} seeds -> {args.out}")
+            return args.out
+        rerun = [r for folder in args.rerun for r in _records(folder)]
+        rows = compare(baseline, rerun)
+    except ValueError as err:
+        parser.error(str(err))
+    print(format_rows(rows))
+    return rows
+
+
+if __name__ == "__main__":
+    main()
