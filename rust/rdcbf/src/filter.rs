@@ -196,9 +196,14 @@ mod tag {
         kind | ((j as u64) << 24) | i as u64
     }
 
+    /// The kind of row a tag names (`OBSTACLE`, `SELF`, ...): its top four bits.
+    pub fn kind(tag: u64) -> u64 {
+        tag & (0xF << 60)
+    }
+
     /// The obstacle index `j` of an obstacle row's tag (`None` for the other kinds).
     pub fn obstacle_of(tag: u64) -> Option<usize> {
-        (tag & (0xF << 60) == OBSTACLE).then_some(((tag >> 24) & 0xF_FFFF_FFFF) as usize)
+        (kind(tag) == OBSTACLE).then_some(((tag >> 24) & 0xF_FFFF_FFFF) as usize)
     }
 
     /// The relaxation class of a row (used when the QP is infeasible and the relaxation is
@@ -208,7 +213,7 @@ mod tag {
         use crate::qp::{
             PRIORITY_LIMIT, PRIORITY_OBSTACLE, PRIORITY_SELF_COLLISION, PRIORITY_WORKSPACE,
         };
-        match tag & (0xF << 60) {
+        match kind(tag) {
             OBSTACLE => PRIORITY_OBSTACLE,
             SELF => PRIORITY_SELF_COLLISION,
             FLOOR | LIMIT => PRIORITY_LIMIT,
