@@ -27,22 +27,17 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from training.safety_benchmark import mcnemar_p
+from training.safety_benchmark import EPISODE_FIELDS, TIMING_FIELDS, mcnemar_p
 
 MODULE = "training.rerun_pool"
 
-#: The fields of an episode record that a rerun must reproduce to the bit (timings excluded).
-SAME_FIELDS = (
-    "success",
-    "collided",
-    "collision_steps",
-    "timed_out",
-    "steps",
-    "min_distance",
-    "h_min",
-    "infeasible_steps",
-    "backup_steps",
-    "unverified_steps",
+#: The fields of an episode record that a rerun must reproduce to the bit: every outcome the
+#: benchmark records, not the scene's name, the labels, the timings or the replay command.
+SAME_FIELDS: tuple[str, ...] = tuple(
+    f
+    for f in EPISODE_FIELDS
+    if f not in TIMING_FIELDS
+    and f not in ("tier", "family", "seed", "variant", "planner", "scenario", "error", "replay")
 )
 
 
@@ -103,7 +98,7 @@ def compare(
             s
             for s in mine
             if old[s]["unverified_steps"] == 0
-            and any(not _same(old[s][f], mine[s][f]) for f in SAME_FIELDS)
+            and any(not _same(old[s].get(f), mine[s].get(f)) for f in SAME_FIELDS)
         ]
         only_old = [s for s in seeds if old[s]["collided"] and not new[s]["collided"]]
         only_new = [s for s in seeds if new[s]["collided"] and not old[s]["collided"]]
