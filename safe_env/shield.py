@@ -331,9 +331,8 @@ class Shield:
         when every one fails at once) with its parts ``penetration_structures`` and
         ``penetration_movers``, ``graded_share`` (for an unverified escape, the largest share
         of the obstacles' uncertainty it verifies under, of 1/2, 1/4 and 1/8; else None), and
-        ``blocker``, the name of the obstacle that ends the escape
-        first (None: none does). A diagnostic: why nothing verified at a step, and what closed
-        each way out."""
+        ``blocker``, the name of the obstacle that ends the escape first (None: none does). A
+        diagnostic: why nothing verified at a step, and what closed each way out."""
         env = self.env
         q, _ = env.robot_state()
         self.filter.update_obstacles(*env.measured_obstacle_arrays())

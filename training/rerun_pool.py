@@ -21,13 +21,12 @@ that differ).
 from __future__ import annotations
 
 import argparse
-import json
 import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from training.safety_benchmark import EPISODE_FIELDS, TIMING_FIELDS, mcnemar_p
+from training.safety_benchmark import EPISODE_FIELDS, TIMING_FIELDS, mcnemar_p, read_episodes
 
 MODULE = "training.rerun_pool"
 
@@ -45,8 +44,7 @@ def _records(folder: Path) -> list[dict[str, Any]]:
     path = folder / "episodes.jsonl"
     if not path.is_file():
         raise ValueError(f"{folder} has no episodes.jsonl (not a safety_benchmark report folder)")
-    with open(path, encoding="utf-8") as f:
-        return [json.loads(line) for line in f if line.strip()]
+    return read_episodes(path)
 
 
 def load_baseline(specs: Sequence[str]) -> dict[tuple[str, int], dict[str, Any]]:

@@ -1070,6 +1070,17 @@ def write_outputs(
     return path
 
 
+def read_episodes(path: str | Path) -> list[dict[str, Any]]:
+    """The episode records of a run's ``episodes.jsonl``, in the order they were written. JSON
+    has no NaN or inf: the nulls written for them read back as NaN."""
+    with open(path, encoding="utf-8") as f:
+        return [
+            {k: math.nan if v is None else v for k, v in json.loads(line).items()}
+            for line in f
+            if line.strip()
+        ]
+
+
 def merge_runs(folders: Sequence[str | Path], out: str | Path) -> Path:
     """One report from several report folders: their episodes in task order (tier, seed,
     family, variant, planner; tiers, families, variants and planners ranked as the folders list
@@ -1088,12 +1099,8 @@ def merge_runs(folders: Sequence[str | Path], out: str | Path) -> Path:
             if not path.is_file():
                 raise ValueError(f"--merge: {folder} has no {path.name}")
         metas.append(json.loads(results.read_text(encoding="utf-8")).get("meta") or {})
-        with open(jsonl, encoding="utf-8") as f:
-            for line in f:
-                if line.strip():
-                    # JSON had no NaN or inf: the nulls written for them read back as NaN
-                    record = {k: math.nan if v is None else v for k, v in json.loads(line).items()}
-                    merged[(*_scenario_key(record), str(record["variant"]))] = record
+        for record in read_episodes(jsonl):
+            merged[(*_scenario_key(record), str(record["variant"]))] = record
     speeds = {float(m.get("obstacle_speed") or 1.0) for m in metas}
     if len(speeds) > 1:
         raise ValueError(f"--merge: the runs have different --obstacle-speed: {sorted(speeds)}")
@@ -1395,12 +1402,8 @@ def format_escapes(step: int, escapes: Sequence[Mapping[str, Any]]) -> str:
         vx, vy = e["velocity"]
         clearance = e["clearance"]
         stop = e.get("stop")
-        share = "-" if e.get("graded_share") is None else f"{e['graded_share']:g}"
-        depth = (
-            f"{e['penetration_structures']:.4f}/{e['penetration_movers']:.4f}"
-            if "penetration_movers" in e
-            else "-"
-        )
+        share = "-" if e["graded_share"] is None else f"{e['graded_share']:g}"
+        depth = f"{e['penetration_structures']:.4f}/{e['penetration_movers']:.4f}"
         lines.append(
             f"{k:>3}  {f'({vx:+.2f}, {vy:+.2f})':<16} "
             f"{'committed' if e['committed'] else '-':<10} {'yes' if e['verified'] else 'no':<9} "

@@ -211,19 +211,21 @@ impl<'a> CheckSetup<'a> {
     }
 
     /// This check with `share` (in `[0, 1]`) of every obstacle's uncertainty: its velocity
-    /// error (`scaled_eps_v`, which the caller fills with each `eps_v` times `share`), the
-    /// turn shares, the along-error and the acceleration bounds. The robot's own tube, the
-    /// margins and the tolerance are kept. At share 1 it is this check.
+    /// error (each `eps_v` times `share`, written to `scratch`, which the returned check
+    /// borrows), the turn shares, the along-error and the acceleration bounds. The robot's own
+    /// tube, the margins and the tolerance are kept. At share 1 it is this check.
     pub fn with_uncertainty_share<'b>(
         &self,
         share: Real,
-        scaled_eps_v: &'b [Real],
+        scratch: &'b mut Vec<Real>,
     ) -> CheckSetup<'b>
     where
         'a: 'b,
     {
+        scratch.clear();
+        scratch.extend(self.eps_v.iter().map(|e| e * share));
         CheckSetup {
-            eps_v: scaled_eps_v,
+            eps_v: scratch,
             turn: self.turn * share,
             path_turn: self.path_turn * share,
             along: self.along * share,

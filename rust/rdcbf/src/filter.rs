@@ -712,9 +712,11 @@ impl Filter {
                     graded_share: if verdict.verified {
                         None
                     } else {
-                        GRADED_SHARES
-                            .into_iter()
-                            .find(|&share| shrink(&setup, share, &mut scratch).verifies(v))
+                        GRADED_SHARES.into_iter().find(|&share| {
+                            setup
+                                .with_uncertainty_share(share, &mut scratch)
+                                .verifies(v)
+                        })
                     },
                 }
             })
@@ -1102,7 +1104,7 @@ fn graded_escape(
     scratch: &mut Vec<Real>,
 ) -> Option<(Vector3, Real, Real)> {
     for share in GRADED_SHARES {
-        let shrunk = shrink(now, share, scratch);
+        let shrunk = now.with_uncertainty_share(share, scratch);
         let mut best: Option<(Vector3, Real, Real)> = None;
         for v in candidates {
             if !shrunk.verifies(v) {
@@ -1118,13 +1120,6 @@ fn graded_escape(
         }
     }
     None
-}
-
-/// `now` with `share` of its uncertainty, its scaled `eps_v` written to `scratch`.
-fn shrink<'b>(now: &CheckSetup<'b>, share: Real, scratch: &'b mut Vec<Real>) -> CheckSetup<'b> {
-    scratch.clear();
-    scratch.extend(now.eps_v.iter().map(|e| e * share));
-    now.with_uncertainty_share(share, scratch)
 }
 
 /// The QP's settings for `params`: the paper's shared slack for [`Feasibility::None`], the
