@@ -74,7 +74,9 @@ def test_compare_pools_the_rerun_with_the_baseline(baseline, tmp_path, capsys):
             record(4, new),
         ],
     )
-    (row,) = rp.main(["compare", f"{baseline}:rdcbf", "--rerun", str(rerun)])
+    pool = tmp_path / "pool.txt"
+    pool.write_text(f"{baseline}:rdcbf\n", "utf-8")
+    (row,) = rp.main(["compare", f"@{pool}", "--rerun", str(rerun)])
     assert row["scenes"] == 6 and row["rerun"] == 4 and row["missing"] == 0
     assert row["collided"] == (2, 2) and row["success"] == (4, 4)
     assert row["only_baseline"] == [1] and row["only_variant"] == [2]

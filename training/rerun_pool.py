@@ -12,7 +12,8 @@ Two steps, on report folders of ``training.safety_benchmark``:
     python -m training.safety_benchmark --tiers hard @seeds.txt --variants NEW --out rerun
     python -m training.rerun_pool compare RUN[:LABEL] ... --rerun rerun
 
-``RUN:LABEL`` names the baseline variant of each run (needed when a run holds several). The
+``RUN:LABEL`` names the baseline variant of each run (needed when a run holds several); a long
+list of them can live in a file, one per line, passed as ``@pool.txt``. The
 claim that untouched episodes stay bit-identical is the caller's to check (rerun a sample of
 them with the baseline itself: ``compare`` then reports every field equal or lists the ones
 that differ).
@@ -157,7 +158,12 @@ def format_rows(rows: Sequence[Mapping[str, Any]]) -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog=f"python -m {MODULE}", description=__doc__.split("\n")[0])
+    p = argparse.ArgumentParser(
+        prog=f"python -m {MODULE}",
+        description=__doc__.split("\n")[0],
+        # A long pool of baseline runs lives in a file, one RUN[:LABEL] per line: @pool.txt.
+        fromfile_prefix_chars="@",
+    )
     sub = p.add_subparsers(dest="command", required=True)
     s = sub.add_parser("seeds", help="write the baseline's unverified scenes as an @file")
     s.add_argument("runs", nargs="+", metavar="RUN[:LABEL]")
