@@ -105,6 +105,7 @@ class FilterParams:
     backup_direct_movers: bool
     backup_graded: bool
     backup_structures_first: bool
+    backup_dogleg: bool
     def __new__(cls, **kwargs: Any) -> FilterParams: ...
     @staticmethod
     def field_names() -> list[str]: ...

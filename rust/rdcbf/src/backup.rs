@@ -116,6 +116,66 @@ pub struct Verdict {
     pub clearance: Real,
 }
 
+/// The base's path along a backup (the arm held throughout): `first` (m/s) for `switch`
+/// seconds from the backup's start, then `then` to the horizon. A straight escape has
+/// `switch = inf`; the braking backup that stops short of a structure has `then = 0`; a
+/// dogleg turns (or, from `first = 0`, waits and then leaves).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BasePath {
+    /// The base velocity of the first leg.
+    pub first: Vector3,
+    /// How long (s from the backup's start) the first leg lasts.
+    pub switch: Real,
+    /// The base velocity after it.
+    pub then: Vector3,
+}
+
+impl BasePath {
+    /// Driving at `v` for the whole backup.
+    pub fn straight(v: Vector3) -> Self {
+        Self {
+            first: v,
+            switch: Real::INFINITY,
+            then: v,
+        }
+    }
+
+    /// Driving at `v` for `stop` seconds, then standing still.
+    pub fn stopping(v: Vector3, stop: Real) -> Self {
+        Self {
+            first: v,
+            switch: stop.max(0.0),
+            then: Vector3::zeros(),
+        }
+    }
+
+    /// Where the base is `s` seconds after the backup's start, relative to where it started.
+    pub fn displacement(&self, s: Real) -> Vector3 {
+        if s <= self.switch {
+            self.first * s
+        } else {
+            self.first * self.switch + self.then * (s - self.switch)
+        }
+    }
+
+    /// The same path `elapsed` seconds later: the first leg shortened by it (to a straight
+    /// escape at `then` once it is over).
+    pub fn advanced(&self, elapsed: Real) -> Self {
+        if self.switch.is_finite() && self.switch > elapsed + SWITCH_EPSILON {
+            Self {
+                switch: self.switch - elapsed,
+                ..*self
+            }
+        } else {
+            Self::straight(self.then)
+        }
+    }
+}
+
+/// How much (s) of a path's first leg may be left when it counts as over ([`BasePath::advanced`]):
+/// far below a control period, far above the rounding of a sum of periods.
+const SWITCH_EPSILON: Real = 1e-9;
+
 /// The inputs every backup of one step shares.
 #[derive(Debug, Clone, Copy)]
 pub struct CheckSetup<'a> {
@@ -242,36 +302,39 @@ impl<'a> CheckSetup<'a> {
     /// `-inf` the full verdict, and the best survival found so far ranks candidates without
     /// walking the rest of those that cannot beat it.
     pub fn check(&self, v_b: &Vector3, floor: Real) -> Verdict {
-        self.walk_all(v_b, Real::INFINITY, floor, false)
+        self.walk_all(&BasePath::straight(*v_b), floor, false)
+    }
+
+    /// As [`check`](Self::check), for the backup whose base follows `path` from `t0` on.
+    pub fn check_path(&self, path: &BasePath, floor: Real) -> Verdict {
+        self.walk_all(path, floor, false)
     }
 
     /// As [`check`](Self::check), for the backup that drives the base at `v_b` for `stop`
     /// seconds from `t0` and then stands still to the horizon (the arm held throughout): the
     /// braking backup of the backup-CBF papers, which no structure can end once it stands.
     pub fn check_stopping(&self, v_b: &Vector3, stop: Real, floor: Real) -> Verdict {
-        self.walk_all(v_b, stop.max(0.0), floor, false)
+        self.walk_all(&BasePath::stopping(*v_b, stop), floor, false)
     }
 
     /// The straight backup at `v_b` checked against the structures (obstacles measured
     /// static) and the workspace alone: its survival is when the first of them ends it.
     pub fn check_structures(&self, v_b: &Vector3) -> Verdict {
-        self.walk_all(v_b, Real::INFINITY, Real::NEG_INFINITY, true)
+        self.walk_all(&BasePath::straight(*v_b), Real::NEG_INFINITY, true)
     }
 
-    /// The walk of every pair for the backup that drives at `v_b` until `t0 + stop` and stands
-    /// still after it, over the structures alone when `structures_only`.
-    fn walk_all(&self, v_b: &Vector3, stop: Real, floor: Real, structures_only: bool) -> Verdict {
+    /// The walk of every pair for the backup whose base follows `path`, over the structures
+    /// alone when `structures_only`.
+    fn walk_all(&self, path: &BasePath, floor: Real, structures_only: bool) -> Verdict {
         let mut verdict = Verdict {
             verified: true,
             survival: self.horizon,
             clearance: Real::INFINITY,
         };
-        let stops = self.t0 + stop < self.horizon;
-        if let Some((base, [x_min, x_max, y_min, y_max])) = self.workspace {
-            let exit =
-                exit_time(base.x, v_b.x, x_min, x_max).min(exit_time(base.y, v_b.y, y_min, y_max));
-            // A base that stops first stays inside.
-            if exit <= stop && self.t0 + exit < self.horizon {
+        let switches = self.t0 + path.switch < self.horizon;
+        if let Some((base, box_)) = self.workspace {
+            let exit = path_exit_time(&base, path, box_);
+            if self.t0 + exit < self.horizon {
                 verdict.verified = false;
                 verdict.survival = self.t0 + exit;
                 if verdict.survival < floor {
@@ -291,7 +354,7 @@ impl<'a> CheckSetup<'a> {
                 self.tolerance + self.static_buffer
             };
             let pieces = self.pieces_of(obs);
-            let rel = whole.closing(v_b, stops);
+            let rel = whole.closing(path, switches);
             for cap in self.capsules {
                 // The walk need go no further than the earliest failure found so far.
                 let end = verdict.survival;
@@ -299,7 +362,7 @@ impl<'a> CheckSetup<'a> {
                     break;
                 }
                 let pair = |pr: &Prediction, rel: Real| {
-                    self.pair(cap, obs, (pr, rel), tolerance, (v_b, stop), end, shape0)
+                    self.pair(cap, obs, (pr, rel), tolerance, path, end, shape0)
                 };
                 let Some((mut t_fail, mut c_min)) = pair(&whole, rel) else {
                     continue;
@@ -310,7 +373,7 @@ impl<'a> CheckSetup<'a> {
                     (t_fail, c_min) = (end, Real::INFINITY);
                     for k in 0..pieces {
                         let pr = self.predict(obs, eps_v, (k, pieces));
-                        if let Some((t, c)) = pair(&pr, pr.closing(v_b, stops)) {
+                        if let Some((t, c)) = pair(&pr, pr.closing(path, switches)) {
                             t_fail = t_fail.min(t);
                             c_min = c_min.min(c);
                         }
@@ -339,7 +402,7 @@ impl<'a> CheckSetup<'a> {
         obs: &Obstacle,
         (pr, rel_speed): (&Prediction, Real),
         tolerance: Real,
-        (v_b, stop): (&Vector3, Real),
+        path: &BasePath,
         end: Real,
         shape0: Real,
     ) -> Option<(Real, Real)> {
@@ -357,7 +420,7 @@ impl<'a> CheckSetup<'a> {
             obs,
             pr,
             (tolerance, rate),
-            (v_b, stop),
+            path,
             end,
             (sphere_gap, growth0),
         ))
@@ -534,7 +597,7 @@ impl<'a> CheckSetup<'a> {
         obs: &Obstacle,
         pr: &Prediction,
         (tolerance, rate): (Real, Real),
-        (v_b, stop): (&Vector3, Real),
+        path: &BasePath,
         end: Real,
         at_t0: (Real, Real),
     ) -> (Real, Real) {
@@ -547,7 +610,7 @@ impl<'a> CheckSetup<'a> {
         // and a division is its longest link).
         let per_rate = ADVANCE_SHRINK / rate;
         for k in 0..MAX_ADVANCE_STEPS {
-            let offset = pr.velocity * t - v_b * (t - self.t0).min(stop);
+            let offset = pr.velocity * t - path.displacement(t - self.t0);
             if k > 0 {
                 // The bounding spheres first: a lower bound on the clearance, cheap.
                 sphere = (cap.centre - pr.centre - offset).norm() - cap.reach - bound;
@@ -604,13 +667,14 @@ struct Prediction {
 }
 
 impl Prediction {
-    /// A bound on how fast the pair closes for the backup at `v_b`, which `stops` (stands
-    /// still before the horizon) or not: once the base stands the pair closes at the
-    /// obstacle's own speed, so the larger of the two bounds the rate over the whole backup.
-    fn closing(&self, v_b: &Vector3, stops: bool) -> Real {
-        let rel = (self.velocity - v_b).norm();
-        if stops {
-            rel.max(self.velocity.norm())
+    /// A bound on how fast the pair closes for the backup along `path`, which `switches` to
+    /// its second leg before the horizon or not: the larger of the two legs' relative speeds
+    /// bounds the rate over the whole backup (once a braking backup stands, the pair closes at
+    /// the obstacle's own speed).
+    fn closing(&self, path: &BasePath, switches: bool) -> Real {
+        let rel = (self.velocity - path.first).norm();
+        if switches {
+            rel.max((self.velocity - path.then).norm())
         } else {
             rel
         }
@@ -628,6 +692,21 @@ impl Prediction {
     fn sphere_gap(&self, cap: &CapsuleSnapshot, offset: &Vector3) -> Real {
         (cap.centre - self.centre - offset).norm() - cap.reach - self.bound - self.sphere_r
     }
+}
+
+/// The time (s from the path's start) the base at `base` following `path` takes to leave the
+/// box `[x_min, x_max, y_min, y_max]` (`+inf` if it never does, 0 if it is outside already).
+fn path_exit_time(base: &Point3, path: &BasePath, [x_min, x_max, y_min, y_max]: [Real; 4]) -> Real {
+    let leg = |p: &Point3, v: &Vector3| {
+        exit_time(p.x, v.x, x_min, x_max).min(exit_time(p.y, v.y, y_min, y_max))
+    };
+    let first = leg(base, &path.first);
+    if first <= path.switch {
+        return first;
+    }
+    // Inside at the switch (the box is convex and the first leg has not left it).
+    let turn = base + path.displacement(path.switch);
+    path.switch + leg(&turn, &path.then)
 }
 
 /// The time a point at `x` moving at `v` takes to leave `[lo, hi]` (`+inf` if it never does, 0
@@ -1170,6 +1249,167 @@ mod tests {
             }
         }
         assert!(verified > 50 && rejected > 20, "{verified} / {rejected}");
+    }
+
+    /// The smallest clearance at densely sampled times along the base path that drives at
+    /// `first` until `switch` (s after `t0`) and at `then` after it, each pair's uncertainty
+    /// growth subtracted (the path written out here, not through [`BasePath`]).
+    fn sampled_min_dogleg(
+        s: &CheckSetup<'_>,
+        first: &Vector3,
+        switch: Real,
+        then: &Vector3,
+    ) -> Real {
+        let mut best = Real::INFINITY;
+        for k in 0..=20_000 {
+            let t = s.t0 + (s.horizon - s.t0) * k as Real / 20_000.0;
+            let a = t - s.t0;
+            let moved = if a < switch {
+                first * a
+            } else {
+                first * switch + then * (a - switch)
+            };
+            for (obs, &eps) in s.obstacles.iter().zip(s.eps_v) {
+                for cap in s.capsules {
+                    let off = obs.velocity * t - moved;
+                    let swerve = 0.5 * s.accel_scale * obs.accel_bound * t * t;
+                    let growth = eps * t + swerve + s.tube(cap.drift, t);
+                    best = best.min(exact_clearance(cap, obs, &off, margin_of(s, obs), growth));
+                }
+            }
+        }
+        best
+    }
+
+    #[test]
+    fn verified_doglegs_never_touch_under_dense_sampling() {
+        // Backups that drive at one velocity for a random time and at another after it (or
+        // stand, then leave): whenever the check verifies one, the densely sampled clearance
+        // of that motion is >= 0.
+        let mut next = uniform(0x2545_f491_4f6c_dd1du64);
+        let (mut verified, mut rejected) = (0, 0);
+        for _ in 0..400 {
+            let caps = leaning(0.3 * next());
+            let p = Point3::new(4.0 * next() - 2.0, 4.0 * next() - 2.0, 0.5);
+            let v = if next() < 0.3 {
+                Vector3::zeros()
+            } else {
+                Vector3::new(2.0 * next() - 1.0, 2.0 * next() - 1.0, 0.0) * 0.9
+            };
+            let o = if next() < 0.5 {
+                Obstacle::sphere(p, 0.1 + 0.2 * next(), v).unwrap()
+            } else {
+                pillar(p.x, p.y, [0.05 + 0.2 * next(), 0.05 + 0.2 * next()], v)
+            };
+            let accel = if next() < 0.7 { 0.0 } else { 3.0 * next() };
+            let obs = [o.with_accel_bound(accel).unwrap()];
+            let eps = [0.1 * next()];
+            let s = CheckSetup {
+                tube_gain: if next() < 0.5 { 0.0 } else { 10.0 },
+                t0: if next() < 0.5 { 0.0 } else { 0.02 },
+                ..setup(&caps, &obs, &eps)
+            };
+            let first = if next() < 0.25 {
+                Vector3::zeros()
+            } else {
+                random_escape(&mut next, 1.4)
+            };
+            let then = random_escape(&mut next, 1.4);
+            let switch = next() * 1.2;
+            let path = BasePath {
+                first,
+                switch,
+                then,
+            };
+            let verdict = s.check_path(&path, Real::NEG_INFINITY);
+            let truth = sampled_min_dogleg(&s, &first, switch, &then);
+            if verdict.verified {
+                verified += 1;
+                assert!(
+                    truth >= -1e-9,
+                    "verified but sampled clearance {truth}: {path:?}, {verdict:?}"
+                );
+            } else {
+                rejected += 1;
+            }
+        }
+        assert!(verified > 50 && rejected > 20, "{verified} / {rejected}");
+    }
+
+    #[test]
+    fn waiting_for_a_crosser_then_leaving_behind_it_verifies_where_no_straight_escape_does() {
+        // The workspace leaves the robot only a lane toward -y (every other escape leaves it
+        // within the horizon). A sphere crosses that lane now, moving +x; another comes head
+        // on from +x. Standing still, the head-on one arrives; driving down the lane at once
+        // meets the crosser. Waiting 0.7 s, then driving down the lane, passes behind it.
+        let caps = robot();
+        let crosser = Obstacle::sphere(
+            Point3::new(-0.45, -0.5, 0.5),
+            0.15,
+            Vector3::new(0.9, 0.0, 0.0),
+        )
+        .unwrap();
+        let head_on = Obstacle::sphere(
+            Point3::new(1.2, 0.0, 0.5),
+            0.15,
+            Vector3::new(-0.9, 0.0, 0.0),
+        )
+        .unwrap();
+        let obs = [crosser, head_on];
+        let eps = [0.02, 0.02];
+        let s = CheckSetup {
+            workspace: Some((Point3::origin(), [-0.3, 0.3, -3.0, 0.3])),
+            ..setup(&caps, &obs, &eps)
+        };
+        let lane = Vector3::new(0.0, -1.0, 0.0);
+        assert!(!s.verifies(&Vector3::zeros()));
+        for k in 0..ESCAPE_DIRECTIONS {
+            assert!(!s.verifies(&escape_direction(k)), "direction {k}");
+        }
+        let wait = BasePath {
+            first: Vector3::zeros(),
+            switch: 0.7,
+            then: lane,
+        };
+        assert!(s.check_path(&wait, s.horizon).verified);
+        assert!(sampled_min_dogleg(&s, &Vector3::zeros(), 0.7, &lane) >= 0.0);
+        // Leaving too early meets the crosser.
+        let early = BasePath {
+            switch: 0.2,
+            ..wait
+        };
+        assert!(!s.check_path(&early, s.horizon).verified);
+    }
+
+    #[test]
+    fn a_path_switches_legs_at_its_switch_and_leaves_the_workspace_on_either_leg() {
+        let path = BasePath {
+            first: Vector3::new(1.0, 0.0, 0.0),
+            switch: 0.3,
+            then: Vector3::new(0.0, 1.0, 0.0),
+        };
+        assert!((path.displacement(0.2) - Vector3::new(0.2, 0.0, 0.0)).norm() < 1e-15);
+        assert!((path.displacement(0.5) - Vector3::new(0.3, 0.2, 0.0)).norm() < 1e-15);
+        let on = path.advanced(0.1);
+        assert!((on.switch - 0.2).abs() < 1e-15 && on.first == path.first);
+        assert_eq!(path.advanced(0.3), BasePath::straight(path.then));
+        let box_ = [-1.0, 0.5, -1.0, 0.4];
+        // The first leg ends at x = 0.3, inside; the second leaves through y = 0.4 at 0.7 s.
+        assert!((path_exit_time(&Point3::origin(), &path, box_) - 0.7).abs() < 1e-12);
+        // A longer first leg leaves through x = 0.5 first.
+        let long = BasePath {
+            switch: 0.8,
+            ..path
+        };
+        assert!((path_exit_time(&Point3::origin(), &long, box_) - 0.5).abs() < 1e-12);
+        assert_eq!(
+            path_exit_time(
+                &Point3::origin(),
+                &BasePath::stopping(path.first, 0.3),
+                box_
+            ),
+            Real::INFINITY
+        );
     }
 
     #[test]

@@ -2,7 +2,7 @@
 //! turns a nominal command into the closest command that keeps every barrier.
 
 use crate::backup::{
-    escape_direction, escape_velocity, CapsuleSnapshot, CheckSetup, Penetration, Verdict,
+    escape_direction, escape_velocity, BasePath, CapsuleSnapshot, CheckSetup, Penetration, Verdict,
     ALONG_PIECES, BACKUP_FEEDBACK_GAIN, ESCAPE_DIRECTIONS,
 };
 use crate::barrier::{JointColumns, PhiTerms};
@@ -274,6 +274,9 @@ struct BackupState {
     eps_v_graded: Vec<Real>,
     /// The escape velocity verified last (the first one tried next).
     committed: Option<Vector3>,
+    /// The dogleg applied at the last step (advanced by the time since, it is the first one the
+    /// next step's dogleg search tries); `None` after any other answer.
+    dogleg: Option<BasePath>,
     /// Time since the last reset (s), for the observer's error bound.
     elapsed: Real,
 }
@@ -321,6 +324,7 @@ impl Filter {
             eps_v: Vec::with_capacity(32),
             eps_v_graded: Vec::with_capacity(32),
             committed: None,
+            dogleg: None,
             elapsed: 0.0,
         };
         Ok(Self {
@@ -369,12 +373,19 @@ impl Filter {
         &self.constraints
     }
 
+    /// The dogleg the last [`step`](Self::step) applied, from that step's start (its first leg
+    /// was the command); `None` when it applied anything else.
+    pub fn dogleg(&self) -> Option<BasePath> {
+        self.backup.dogleg
+    }
+
     /// Forgets the previous step (observer estimate, warm start): call at episode start.
     pub fn reset(&mut self) {
         self.observer.reset();
         self.solver.clear_warm_start();
         self.previous = None;
         self.backup.committed = None;
+        self.backup.dogleg = None;
         self.backup.elapsed = 0.0;
     }
 
@@ -457,6 +468,9 @@ impl Filter {
         let p = self.params;
         let (d_hat, e_d) = backup_disturbance(&p, &self.observer, self.backup.elapsed, dt)?;
         let b = &mut self.backup;
+        // The last step's dogleg, `dt` on (the time since that step); any other answer of this
+        // step forgets it.
+        let last_dogleg = b.dogleg.take().map(|path| path.advanced(dt));
         // The posture now (the constraints were built at q + robot_horizon qdot).
         if p.variant.dynamic() && p.robot_horizon != 0.0 {
             self.model.forward(q, &mut b.fk_next)?;
@@ -545,6 +559,15 @@ impl Filter {
         let skip = usize::from(b.committed.is_some());
         let order = side_first(b.committed, &candidates[skip..]);
         let verified = first_verified(&now, order, stop_share, dt);
+        if verified.is_none() && p.backup_dogleg {
+            // No straight or braking escape verifies: one that turns (or waits, then leaves)
+            // may.
+            if let Some(path) = dogleg_escape(&now, candidates, last_dogleg, dt) {
+                b.committed = Some(path.first);
+                b.dogleg = Some(path);
+                return Ok((command(&path.first), BackupUse::Escape, now.horizon));
+            }
+        }
         let qp_feasible = !outcome.infeasible();
         // The escape with the least penetration, when every escape fails at once and no
         // command keeps every barrier (below).
@@ -1089,6 +1112,71 @@ fn longest_surviving(
     best
 }
 
+/// How many first legs the dogleg search turns from: the straight escapes that survive longest.
+const DOGLEG_FIRST_LEGS: usize = 6;
+
+/// Where along a first leg's straight survival the dogleg search turns, latest first.
+const DOGLEG_SWITCH_SHARES: [Real; 3] = [0.9, 0.6, 0.3];
+
+/// A verified dogleg from now (`now.t0` is 0): the previous step's dogleg one period on, if it
+/// still verifies, else the first verified of the paths that drive (or stand) at one of the
+/// [`DOGLEG_FIRST_LEGS`] longest-surviving `candidates` for a whole number of control periods
+/// `dt` (a share of its straight survival, [`DOGLEG_SWITCH_SHARES`]) and then at another
+/// candidate. The first leg lasts at least `dt`, for which its command is held.
+fn dogleg_escape(
+    now: &CheckSetup<'_>,
+    candidates: &[Vector3],
+    last: Option<BasePath>,
+    dt: Real,
+) -> Option<BasePath> {
+    if let Some(path) = last {
+        if path.switch.is_finite()
+            && path.switch >= dt
+            && now.check_path(&path, now.horizon).verified
+        {
+            return Some(path);
+        }
+    }
+    // The longest-surviving first legs, longest first (insertion into a short list).
+    let mut firsts: [(Real, usize); DOGLEG_FIRST_LEGS] =
+        [(Real::NEG_INFINITY, 0); DOGLEG_FIRST_LEGS];
+    for (k, v) in candidates.iter().enumerate() {
+        let survival = now.check(v, Real::NEG_INFINITY).survival;
+        let mut slot = (survival, k);
+        for entry in firsts.iter_mut() {
+            if slot.0 > entry.0 {
+                std::mem::swap(entry, &mut slot);
+            }
+        }
+    }
+    for &(survival, k) in &firsts {
+        let first = candidates[k];
+        let legs = (survival - now.t0) / dt;
+        let mut last_periods = 0.0;
+        for share in DOGLEG_SWITCH_SHARES {
+            let periods = (legs * share).floor();
+            if periods < 1.0 || periods == last_periods {
+                continue;
+            }
+            last_periods = periods;
+            for then in candidates {
+                if (then - first).norm() < 1e-9 {
+                    continue;
+                }
+                let path = BasePath {
+                    first,
+                    switch: periods * dt,
+                    then: *then,
+                };
+                if now.check_path(&path, now.horizon).verified {
+                    return Some(path);
+                }
+            }
+        }
+    }
+    None
+}
+
 /// The shares of every obstacle's uncertainty under which `backup_graded` looks for an escape
 /// when none verifies under the full bounds, largest first.
 const GRADED_SHARES: [Real; 3] = [0.5, 0.25, 0.125];
@@ -1418,6 +1506,61 @@ mod tests {
         let close = [pillar(0.26, 0.0)];
         let near = search_from_now(&p, &caps, &close, &eps, None);
         assert_eq!(verified_escape(&near, &ahead, 0.9, dt), None);
+    }
+
+    #[test]
+    fn the_dogleg_search_keeps_the_last_dogleg_while_it_verifies() {
+        // The workspace leaves a lane toward -y; a sphere crosses it now, another comes head
+        // on. No straight escape verifies; waiting 0.7 s and then taking the lane does.
+        let caps = [upright_capsule()];
+        let crosser = Obstacle::sphere(
+            Point3::new(-0.45, -0.5, 0.5),
+            0.15,
+            Vector3::new(0.9, 0.0, 0.0),
+        )
+        .unwrap();
+        let head_on = Obstacle::sphere(
+            Point3::new(1.3, 0.0, 0.5),
+            0.15,
+            Vector3::new(-0.9, 0.0, 0.0),
+        )
+        .unwrap();
+        let obs = [crosser, head_on];
+        let eps = [0.02, 0.02];
+        let p = FilterParams {
+            backup_turn: 0.0,
+            ..FilterParams::default()
+        };
+        let lane = Some((Point3::origin(), [-0.3, 0.3, -3.0, 0.3]));
+        let s = search_from_now(&p, &caps, &obs, &eps, lane);
+        let mut candidates = vec![Vector3::zeros()];
+        candidates.extend((0..ESCAPE_DIRECTIONS).map(escape_direction));
+        let dt = 0.02;
+        assert!(candidates.iter().all(|v| !s.verifies(v)));
+        let found = dogleg_escape(&s, &candidates, None, dt).expect("a dogleg");
+        assert!(s.check_path(&found, s.horizon).verified);
+        assert!(found.switch >= dt && found.first != found.then);
+        // A verified last dogleg comes first, even where the search would pick another.
+        let wait = BasePath {
+            first: Vector3::zeros(),
+            switch: 0.7,
+            then: Vector3::new(0.0, -1.0, 0.0),
+        };
+        assert!(s.check_path(&wait, s.horizon).verified);
+        assert_ne!(wait, found);
+        assert_eq!(dogleg_escape(&s, &candidates, Some(wait), dt), Some(wait));
+        // One that no longer verifies, or whose first leg is shorter than a period, is not.
+        let early = BasePath {
+            switch: 0.2,
+            ..wait
+        };
+        assert!(!s.check_path(&early, s.horizon).verified);
+        assert_eq!(dogleg_escape(&s, &candidates, Some(early), dt), Some(found));
+        let short = BasePath {
+            switch: 0.5 * dt,
+            ..found
+        };
+        assert_eq!(dogleg_escape(&s, &candidates, Some(short), dt), Some(found));
     }
 
     #[test]

@@ -269,6 +269,10 @@ pub struct FilterParams {
     /// the structures and the workspace first (known exactly), then the least of the moving
     /// obstacles (a predicted worst case); `false` (the default) the least of both at once.
     pub backup_structures_first: bool,
+    /// Whether, when no straight or braking escape from now verifies, the filter also tries
+    /// doglegs: drive (or stand) at one escape velocity for a whole number of control periods,
+    /// then at another (`true`, the default), before it falls back to an unverified escape.
+    pub backup_dogleg: bool,
 }
 
 impl Default for FilterParams {
@@ -310,6 +314,7 @@ impl Default for FilterParams {
             backup_hysteresis: 0.0,
             backup_graded: true,
             backup_structures_first: false,
+            backup_dogleg: true,
         }
     }
 }
@@ -464,7 +469,7 @@ pub enum ParamValue<'a> {
     Real(Real),
     /// A switch (`self_collision`, `floor`, `joint_limits`, `eps_v_along`,
     /// `backup_direct`, `backup_direct_movers`, `backup_graded`,
-    /// `backup_structures_first`).
+    /// `backup_structures_first`, `backup_dogleg`).
     Bool(bool),
     /// A mode by name (`variant`, `feasibility`).
     Name(&'a str),
@@ -512,7 +517,8 @@ macro_rules! bool_fields {
             backup_direct,
             backup_direct_movers,
             backup_graded,
-            backup_structures_first
+            backup_structures_first,
+            backup_dogleg
         )
     };
 }

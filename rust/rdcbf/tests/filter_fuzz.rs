@@ -171,6 +171,7 @@ fn valid_params() -> impl Strategy<Value = FilterParams> {
             any::<bool>(),
             any::<bool>(),
             any::<bool>(),
+            any::<bool>(),
         ),
         prop::sample::select(Feasibility::ALL.to_vec()),
     )
@@ -201,6 +202,7 @@ fn valid_params() -> impl Strategy<Value = FilterParams> {
                     backup_direct_movers: flags.5,
                     backup_graded: flags.6,
                     backup_structures_first: flags.7,
+                    backup_dogleg: flags.8,
                     // alpha, mu and beta chosen to satisfy the theorem for these gammas.
                     alpha: 50.0,
                     mu: 40.0,
@@ -225,6 +227,7 @@ fn any_params() -> impl Strategy<Value = FilterParams> {
         prop::sample::select(Variant::ALL.to_vec()),
         prop::collection::vec(value(), 26),
         (
+            any::<bool>(),
             any::<bool>(),
             any::<bool>(),
             any::<bool>(),
@@ -273,6 +276,7 @@ fn any_params() -> impl Strategy<Value = FilterParams> {
             backup_direct_movers: flags.5,
             backup_graded: flags.6,
             backup_structures_first: flags.7,
+            backup_dogleg: flags.8,
         })
 }
 

@@ -833,11 +833,12 @@ fn backup_hysteresis_keeps_the_committed_unverified_escape_within_its_bonus() {
     let (mut held, mut switched, mut plain) = (0, 0, 0);
     for _ in 0..300 {
         let obs = drawn_trap(&mut rng);
-        // (The hysteresis ranks the longest-surviving escapes, which backup_graded comes
-        // before.)
+        // (The hysteresis ranks the longest-surviving escapes, which backup_graded and the
+        // dogleg search come before.)
         let p = FilterParams {
             backup_hysteresis: h,
             backup_graded: false,
+            backup_dogleg: false,
             ..FilterParams::default()
         };
         let mut f = new_filter(p, bounds());
@@ -904,8 +905,10 @@ fn backup_graded_prefers_the_escape_verified_under_the_largest_share_of_the_boun
     // of every uncertainty (eps_v, turn, along-error, acceleration), not of the graded search.
     let (q, qdot) = (start(), VectorN::zeros());
     let u_nom = ahead();
+    // (The dogleg search comes before the graded one.)
     let full = FilterParams {
         backup_graded: false,
+        backup_dogleg: false,
         ..FilterParams::default()
     };
     let scaled = |s: Real| FilterParams {
@@ -1059,4 +1062,78 @@ fn backup_structures_first_ranks_a_structures_penetration_before_a_movers() {
         "{ranked} ranked answers, {qp} QP answers, {differ} scenes where the option changes it"
     );
     assert!(ranked > 20 && differ > 0, "{ranked} {qp} {differ}");
+}
+
+#[test]
+fn backup_dogleg_turns_or_waits_where_no_straight_escape_verifies() {
+    // Drawn traps (posts closing in, a sphere from the side). Where no straight or braking
+    // escape verifies, the dogleg search may find a path that drives (or stands) at one escape
+    // velocity for a whole number of control periods and then at another: the filter applies
+    // its first leg as it is, a verified escape, where the filter without doglegs falls back to
+    // an unverified one. Everywhere else the switch changes nothing. One step later, with the
+    // obstacles moved on as measured, most answers are still verified.
+    let (q, qdot) = (start(), VectorN::zeros());
+    let u_nom = ahead();
+    let off = FilterParams {
+        backup_dogleg: false,
+        ..FilterParams::default()
+    };
+    let mut rng = Rng::new(41);
+    let (mut turned, mut waited, mut kept, mut none) = (0, 0, 0, 0);
+    for _ in 0..300 {
+        let obs = drawn_trap(&mut rng);
+        let mut f = new_filter(FilterParams::default(), bounds());
+        let verdicts = f.explain_escapes(&q, &u_nom, &obs, DT).expect("explain");
+        let (u, r) = f.step(&q, &qdot, &u_nom, &obs, DT).expect("step");
+        let mut g = new_filter(off, bounds());
+        let (u_off, r_off) = g.step(&q, &qdot, &u_nom, &obs, DT).expect("step");
+        let straight = verdicts
+            .iter()
+            .any(|e| e.verdict.verified || e.stop.is_some());
+        let Some(path) = f.dogleg() else {
+            assert_eq!((u, r), (u_off, r_off));
+            none += usize::from(!straight && r.backup != BackupUse::QpVerified);
+            continue;
+        };
+        assert!(!straight, "a dogleg where a straight escape verifies");
+        assert_eq!(r.backup, BackupUse::Escape, "{r:?}");
+        assert_ne!(r_off.backup, BackupUse::Escape, "{r_off:?}");
+        assert!(r_off.backup != BackupUse::QpVerified);
+        // The first leg, applied as it is (no disturbance estimate yet), for whole periods.
+        assert!(
+            (applied_base(&f, &u) - path.first).norm() < 1e-12,
+            "{u:?} {path:?}"
+        );
+        assert!(u.rows(2, NDOF - 2).iter().all(|&x| x == 0.0));
+        let periods = path.switch / DT;
+        assert!(periods >= 1.0 - 1e-9 && (periods - periods.round()).abs() < 1e-9);
+        assert!((path.then - path.first).norm() > 1e-9);
+        if path.first.norm() < 1e-12 {
+            waited += 1;
+        } else {
+            turned += 1;
+        }
+        // One period on, every obstacle moved by its velocity, the robot by the command.
+        let moved: Vec<Obstacle> = obs
+            .iter()
+            .map(|o| {
+                o.moved_to(&(o.position() + o.velocity * DT), &o.velocity)
+                    .expect("moved")
+            })
+            .collect();
+        let q2 = q + u * DT;
+        let (_, r2) = f.step(&q2, &u, &u_nom, &moved, DT).expect("step");
+        kept += usize::from(matches!(
+            r2.backup,
+            BackupUse::Escape | BackupUse::QpVerified
+        ));
+    }
+    println!(
+        "{turned} turned, {waited} waited, {kept} verified a period on; {none} with no dogleg"
+    );
+    let doglegs = turned + waited;
+    assert!(
+        doglegs > 3 && 2 * kept > doglegs && none > 5,
+        "{turned} {waited} {kept} {none}"
+    );
 }
