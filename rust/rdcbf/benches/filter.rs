@@ -22,6 +22,13 @@
 //! `scenario_b_wide` (the same run with pairs activated up to 2 m: about 150 rows, the size of
 //! the paper's scenario B QP).
 //!
+//! Group `traps`: one step from rest into each of 64 drawn traps (a row of posts closing in
+//! faster than an escape verifiably outruns, a sphere crossing from one side; the filter tests'
+//! `drawn_trap`), the filter reset before each: `step` with the default parameters and
+//! `step_no_dogleg` without doglegs. Most of these steps verify no straight escape, so this is
+//! the cost of the gatekeeper's search when it finds none (the dogleg search, then the graded
+//! and the unverified ranking), which the scenario groups never reach.
+//!
 //! Group `env_log`, when `RDCBF_SHIELD_LOG` names a log of `python -m training.shield_log`: the
 //! states the Python shield met in the MuJoCo env, replayed with the filter it built (robot from
 //! the MJCF, its limits and parameters), in the order logged. `update_step` is the shield's path
@@ -49,11 +56,13 @@ use std::time::Duration;
 
 use criterion::measurement::Measurement;
 use criterion::{criterion_main, Criterion};
-use filter_support::{filter, record, record_wide, scenario_a, scenario_b, Recording};
-use rdcbf::filter::Filter;
+use filter_support::{
+    drawn_trap, filter, record, record_wide, scenario_a, scenario_b, start, Recording, Rng, DT,
+};
+use rdcbf::filter::{Filter, Limits};
 use rdcbf::geometry::closest_points_segment_segment;
 use rdcbf::kinematics::FkState;
-use rdcbf::math::Real;
+use rdcbf::math::{Real, VectorN};
 use rdcbf::obstacle::Obstacle;
 use rdcbf::params::{Feasibility, FilterParams};
 use rdcbf::qp::{ClarabelQp, ClarabelSettings, QpSettings, QpSolver};
@@ -326,11 +335,49 @@ fn bench_log<M: Measurement>(c: &mut Criterion<M>, log: &shield_log::ShieldLog) 
     group.finish();
 }
 
+/// How many drawn traps the `traps` group cycles through.
+const TRAPS: usize = 64;
+
+/// The `traps` group (module docs): one step from rest into each of the drawn traps of the
+/// filter tests, the filter reset before each, with and without doglegs.
+fn bench_traps<M: Measurement>(c: &mut Criterion<M>) {
+    let mut rng = Rng::new(41);
+    let traps: Vec<Vec<Obstacle>> = (0..TRAPS).map(|_| drawn_trap(&mut rng)).collect();
+    let limits = Limits::velocity(VectorN::repeat(-1.0), VectorN::repeat(1.0));
+    let (q, qdot) = (start(), VectorN::zeros());
+    let mut u_nom = VectorN::zeros();
+    u_nom[0] = 0.5;
+    let mut group = c.benchmark_group("traps");
+    let without = FilterParams {
+        backup_dogleg: false,
+        ..FilterParams::default()
+    };
+    for (name, params) in [
+        ("step", FilterParams::default()),
+        ("step_no_dogleg", without),
+    ] {
+        let mut f = filter(limits, params);
+        let mut k = 0;
+        group.bench_function(name, |b| {
+            b.iter(|| {
+                k = (k + 1) % TRAPS;
+                f.reset();
+                black_box(
+                    f.step(black_box(&q), &qdot, &u_nom, &traps[k], DT)
+                        .expect("step"),
+                )
+            })
+        });
+    }
+    group.finish();
+}
+
 fn bench<M: Measurement>(c: &mut Criterion<M>) {
     bench_scenario(c, &record(scenario_a(), STEPS));
     bench_scenario(c, &record(scenario_b(), STEPS));
     // Pairs activated up to 2 m away: the paper's "more than 150 constraints".
     bench_scenario(c, &record_wide(STEPS));
+    bench_traps(c);
     match std::env::var_os("RDCBF_SHIELD_LOG") {
         Some(path) => bench_log(c, &shield_log::load(Path::new(&path))),
         None => eprintln!(

@@ -6,7 +6,9 @@
 
 mod filter_support;
 
-use filter_support::{record, record_wide, scenario_a, scenario_b, start, Recording, Rng, DT};
+use filter_support::{
+    closing_row, drawn_trap, record, record_wide, scenario_a, scenario_b, start, Recording, Rng, DT,
+};
 use rdcbf::filter::{BackupUse, Filter, Limits};
 use rdcbf::geometry::{
     closest_points_point_segment, closest_points_segment_cuboid, closest_points_segment_rectangle,
@@ -614,24 +616,6 @@ fn a_step_allocates_nothing_after_warm_up() {
     }
 }
 
-/// A row of eleven posts across the robot's path at `x`, 0.4 m apart, all driving at
-/// `-speed` along x: faster than the escapes can outrun under the velocity error, so no escape
-/// verifies.
-fn closing_row(x: Real, speed: Real) -> Vec<Obstacle> {
-    (0..11)
-        .map(|i| {
-            let y = -2.0 + 0.4 * i as Real;
-            Obstacle::capsule(
-                Point3::new(x, y, 0.0),
-                Point3::new(x, y, 1.6),
-                0.15,
-                Vector3::new(-speed, 0.0, 0.0),
-            )
-            .expect("capsule")
-        })
-        .collect()
-}
-
 /// A static box centred at `(x, y)` on the floor, 1.2 m tall.
 fn static_box(x: Real, y: Real, half_x: Real, half_y: Real) -> Obstacle {
     Obstacle::cuboid(
@@ -715,21 +699,6 @@ fn backup_direct_applies_an_unverified_escape_clear_of_structures_as_it_is() {
     let (u_b, r_b, _) = step(true, &slower);
     assert_eq!((u_a, r_a), (u_b, r_b));
     assert_eq!(r_b.backup, BackupUse::QpVerified);
-}
-
-/// A drawn trap: a row of posts closing in from ahead (`closing_row`) and a sphere crossing
-/// from one side at arm or base height.
-fn drawn_trap(rng: &mut Rng) -> Vec<Obstacle> {
-    let mut obs = closing_row(rng.uniform(0.9, 1.6), rng.uniform(0.7, 1.0));
-    let side = if rng.unit() < 0.5 { -1.0 } else { 1.0 };
-    let centre = Point3::new(
-        rng.uniform(-1.0, 0.6),
-        side * rng.uniform(0.7, 1.3),
-        rng.uniform(0.2, 1.0),
-    );
-    let velocity = Vector3::new(rng.uniform(-0.3, 0.3), -side * rng.uniform(0.3, 0.9), 0.0);
-    obs.push(Obstacle::sphere(centre, rng.uniform(0.1, 0.25), velocity).expect("sphere"));
-    obs
 }
 
 /// The nominal of the escape tests: the base ahead at 0.5 m/s, the arm still.

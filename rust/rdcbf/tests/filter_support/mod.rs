@@ -459,3 +459,36 @@ pub fn describe(rec: &Recording) -> String {
         count(QpOutcome::Braking),
     )
 }
+
+/// A row of eleven posts across the robot's path at `x`, 0.4 m apart, all driving at
+/// `-speed` along x: faster than the escapes can outrun under the velocity error, so no escape
+/// verifies.
+pub fn closing_row(x: Real, speed: Real) -> Vec<Obstacle> {
+    (0..11)
+        .map(|i| {
+            let y = -2.0 + 0.4 * i as Real;
+            Obstacle::capsule(
+                Point3::new(x, y, 0.0),
+                Point3::new(x, y, 1.6),
+                0.15,
+                Vector3::new(-speed, 0.0, 0.0),
+            )
+            .expect("capsule")
+        })
+        .collect()
+}
+
+/// A drawn trap: a row of posts closing in from ahead (`closing_row`) and a sphere crossing
+/// from one side at arm or base height.
+pub fn drawn_trap(rng: &mut Rng) -> Vec<Obstacle> {
+    let mut obs = closing_row(rng.uniform(0.9, 1.6), rng.uniform(0.7, 1.0));
+    let side = if rng.unit() < 0.5 { -1.0 } else { 1.0 };
+    let centre = Point3::new(
+        rng.uniform(-1.0, 0.6),
+        side * rng.uniform(0.7, 1.3),
+        rng.uniform(0.2, 1.0),
+    );
+    let velocity = Vector3::new(rng.uniform(-0.3, 0.3), -side * rng.uniform(0.3, 0.9), 0.0);
+    obs.push(Obstacle::sphere(centre, rng.uniform(0.1, 0.25), velocity).expect("sphere"));
+    obs
+}
