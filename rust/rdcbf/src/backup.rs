@@ -114,6 +114,10 @@ pub struct Verdict {
     pub survival: Real,
     /// The smallest clearance (m, uncertainty growth subtracted) measured before `survival`.
     pub clearance: Real,
+    /// The obstacle (its index) whose pair set `survival`: `None` when verified or when the
+    /// workspace's edge ends the backup first. (With a `floor` that cut the walk short, the
+    /// pair that did, as for `survival`.)
+    pub blocker: Option<usize>,
 }
 
 /// The base's path along a backup (the arm held throughout): `first` (m/s) for `switch`
@@ -302,34 +306,50 @@ impl<'a> CheckSetup<'a> {
     /// `-inf` the full verdict, and the best survival found so far ranks candidates without
     /// walking the rest of those that cannot beat it.
     pub fn check(&self, v_b: &Vector3, floor: Real) -> Verdict {
-        self.walk_all(&BasePath::straight(*v_b), floor, false)
+        self.walk_all(&BasePath::straight(*v_b), floor, false, None)
     }
 
     /// As [`check`](Self::check), for the backup whose base follows `path` from `t0` on.
     pub fn check_path(&self, path: &BasePath, floor: Real) -> Verdict {
-        self.walk_all(path, floor, false)
+        self.walk_all(path, floor, false, None)
+    }
+
+    /// As [`check_path`](Self::check_path), walking the pairs of obstacle `lead` first (an
+    /// index out of range is ignored). `verified` is the same in any order; with `floor` at
+    /// the horizon a walk that fails stops at the first failing pair, so starting with the
+    /// obstacle most likely to end the backup (the one that ended a similar one) saves the
+    /// walks of the others.
+    pub fn check_path_led(&self, path: &BasePath, floor: Real, lead: Option<usize>) -> Verdict {
+        self.walk_all(path, floor, false, lead)
     }
 
     /// As [`check`](Self::check), for the backup that drives the base at `v_b` for `stop`
     /// seconds from `t0` and then stands still to the horizon (the arm held throughout): the
     /// braking backup of the backup-CBF papers, which no structure can end once it stands.
     pub fn check_stopping(&self, v_b: &Vector3, stop: Real, floor: Real) -> Verdict {
-        self.walk_all(&BasePath::stopping(*v_b, stop), floor, false)
+        self.walk_all(&BasePath::stopping(*v_b, stop), floor, false, None)
     }
 
     /// The straight backup at `v_b` checked against the structures (obstacles measured
     /// static) and the workspace alone: its survival is when the first of them ends it.
     pub fn check_structures(&self, v_b: &Vector3) -> Verdict {
-        self.walk_all(&BasePath::straight(*v_b), Real::NEG_INFINITY, true)
+        self.walk_all(&BasePath::straight(*v_b), Real::NEG_INFINITY, true, None)
     }
 
     /// The walk of every pair for the backup whose base follows `path`, over the structures
-    /// alone when `structures_only`.
-    fn walk_all(&self, path: &BasePath, floor: Real, structures_only: bool) -> Verdict {
+    /// alone when `structures_only`, the pairs of obstacle `lead` first.
+    fn walk_all(
+        &self,
+        path: &BasePath,
+        floor: Real,
+        structures_only: bool,
+        lead: Option<usize>,
+    ) -> Verdict {
         let mut verdict = Verdict {
             verified: true,
             survival: self.horizon,
             clearance: Real::INFINITY,
+            blocker: None,
         };
         let switches = self.t0 + path.switch < self.horizon;
         if let Some((base, box_)) = self.workspace {
@@ -343,7 +363,11 @@ impl<'a> CheckSetup<'a> {
             }
         }
         let shape0 = self.tube_shape(self.t0);
-        for (obs, &eps_v) in self.obstacles.iter().zip(self.eps_v) {
+        let n = self.obstacles.len().min(self.eps_v.len());
+        let lead = lead.filter(|&j| j < n);
+        let order = lead.into_iter().chain((0..n).filter(|&j| Some(j) != lead));
+        for j in order {
+            let (obs, eps_v) = (&self.obstacles[j], self.eps_v[j]);
             let whole = self.predict(obs, eps_v, (0, 1));
             if structures_only && whole.moving {
                 continue;
@@ -383,6 +407,7 @@ impl<'a> CheckSetup<'a> {
                 if t_fail < verdict.survival {
                     verdict.survival = t_fail;
                     verdict.verified = false;
+                    verdict.blocker = Some(j);
                     if verdict.survival < floor {
                         return verdict;
                     }
@@ -1334,6 +1359,58 @@ mod tests {
             }
         }
         assert!(verified > 50 && rejected > 20, "{verified} / {rejected}");
+    }
+
+    #[test]
+    fn a_led_walk_verifies_what_the_plain_walk_does_and_names_the_blocker() {
+        // Random scenes of three obstacles and random doglegs: walking any obstacle's pairs
+        // first gives the same yes/no answer; the full walk's blocker is the obstacle whose
+        // pairs, checked alone, fail soonest (at the verdict's survival).
+        let mut next = uniform(0x9e37_79b9_7f4a_7c15u64);
+        let (mut verified, mut failed) = (0, 0);
+        for _ in 0..300 {
+            let caps = leaning(0.2 * next());
+            let obs: Vec<Obstacle> = (0..3)
+                .map(|_| {
+                    let p = Point3::new(3.0 * next() - 1.5, 3.0 * next() - 1.5, 0.5);
+                    let v = Vector3::new(2.0 * next() - 1.0, 2.0 * next() - 1.0, 0.0) * 0.8;
+                    Obstacle::sphere(p, 0.1 + 0.2 * next(), v).unwrap()
+                })
+                .collect();
+            let eps = [0.05 * next(), 0.05 * next(), 0.05 * next()];
+            let s = setup(&caps, &obs, &eps);
+            let path = BasePath {
+                first: random_escape(&mut next, 1.4),
+                switch: next(),
+                then: random_escape(&mut next, 1.4),
+            };
+            let plain = s.check_path(&path, s.horizon).verified;
+            for lead in [None, Some(0), Some(1), Some(2), Some(7)] {
+                assert_eq!(s.check_path_led(&path, s.horizon, lead).verified, plain);
+            }
+            let full = s.check_path(&path, Real::NEG_INFINITY);
+            assert_eq!(full.verified, plain);
+            match full.blocker {
+                None => {
+                    verified += 1;
+                    assert!(full.verified);
+                }
+                Some(j) => {
+                    failed += 1;
+                    let alone = |k: usize| {
+                        let one = CheckSetup {
+                            obstacles: &obs[k..=k],
+                            eps_v: &eps[k..=k],
+                            ..s
+                        };
+                        one.check_path(&path, Real::NEG_INFINITY).survival
+                    };
+                    assert_eq!(alone(j), full.survival);
+                    assert!((0..3).all(|k| alone(k) >= full.survival));
+                }
+            }
+        }
+        assert!(verified > 30 && failed > 30, "{verified} / {failed}");
     }
 
     #[test]

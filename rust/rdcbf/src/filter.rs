@@ -1137,12 +1137,19 @@ fn dogleg_escape(
             return Some(path);
         }
     }
-    // The longest-surviving first legs, longest first (insertion into a short list).
+    // The longest-surviving first legs, longest first (insertion into a short list), and what
+    // ends each candidate's straight escape: a dogleg fails on its second leg (the first one
+    // survives past the switch), most often at the obstacle that ends that leg's straight
+    // escape, so its pairs are walked first (the verdict is the same in any order).
     let mut firsts: [(Real, usize); DOGLEG_FIRST_LEGS] =
         [(Real::NEG_INFINITY, 0); DOGLEG_FIRST_LEGS];
+    let mut blockers = [None; ESCAPE_DIRECTIONS + 2];
     for (k, v) in candidates.iter().enumerate() {
-        let survival = now.check(v, Real::NEG_INFINITY).survival;
-        let mut slot = (survival, k);
+        let verdict = now.check(v, Real::NEG_INFINITY);
+        if let Some(b) = blockers.get_mut(k) {
+            *b = verdict.blocker;
+        }
+        let mut slot = (verdict.survival, k);
         for entry in firsts.iter_mut() {
             if slot.0 > entry.0 {
                 std::mem::swap(entry, &mut slot);
@@ -1159,7 +1166,7 @@ fn dogleg_escape(
                 continue;
             }
             last_periods = periods;
-            for then in candidates {
+            for (m, then) in candidates.iter().enumerate() {
                 if (then - first).norm() < 1e-9 {
                     continue;
                 }
@@ -1168,7 +1175,8 @@ fn dogleg_escape(
                     switch: periods * dt,
                     then: *then,
                 };
-                if now.check_path(&path, now.horizon).verified {
+                let lead = blockers.get(m).copied().flatten();
+                if now.check_path_led(&path, now.horizon, lead).verified {
                     return Some(path);
                 }
             }
