@@ -19,7 +19,7 @@ from training.tally import UNVERIFIED_BACKUPS
 STATUSES = {"solved", "fallback", "relaxed", "braking", "backup"}
 BACKUP_USES = set(_rdcbf.BACKUP_USES)
 #: The default until 2026-12-17 (README, "The default of 2026-12-17").
-SHORT = "rdcbf:backup_horizon=0.6,backup_stop_share=0,backup_band_share=1"
+SHORT = "rdcbf:backup_horizon=0.6,backup_stop_share=0,backup_band_share=1,backup_dogleg=false"
 
 
 def _filters(env, **params):
@@ -264,8 +264,10 @@ def test_explain_escapes_names_what_closed_every_way_out_and_changes_nothing():
     the shield's explanation says so and names a mover for each; asking changes no command
     (an episode replayed while asking at every step gives the same steps). With the isotropic
     velocity error: the default's speed-gain model (``eps_v_along``) verifies an escape at
-    every one of these steps."""
-    task = sb.EpisodeTask(0, "hard", 2748, sb.parse_variant("rdcbf:eps_v_along=false"))
+    every one of these steps. Without doglegs, which the explanation does not list (they verify
+    a way out at these steps too)."""
+    label = "rdcbf:eps_v_along=false,backup_dogleg=false"
+    task = sb.EpisodeTask(0, "hard", 2748, sb.parse_variant(label))
     scenario = sb.scenario_of(task)
     _, plain = sb.run_scenario(task, scenario, keep_steps=True)
     asked_at = range(1, 200)

@@ -64,7 +64,7 @@ impl PyReport {
         self.inner.qp_infeasible()
     }
     /// What the backup check did: `'not_checked'`, `'qp_verified'`, `'qp_unverified'`,
-    /// `'escape'` or `'escape_unverified'`.
+    /// `'escape'`, `'dogleg'` or `'escape_unverified'`.
     #[getter]
     fn backup(&self) -> &'static str {
         self.inner.backup.name()

@@ -88,6 +88,9 @@ pub enum BackupUse {
     QpUnverified,
     /// A verified escape from now replaced the QP's answer.
     Escape,
+    /// No straight or braking escape verifies from now; a verified dogleg (two legs,
+    /// [`FilterParams::backup_dogleg`]) replaced the QP's answer with its first leg.
+    Dogleg,
     /// No escape verifies: the QP was solved again with the escape that stays clear longest as
     /// its nominal (its least violation when infeasible).
     EscapeUnverified,
@@ -95,11 +98,12 @@ pub enum BackupUse {
 
 impl BackupUse {
     /// Every kind, in the order of the declaration.
-    pub const ALL: [BackupUse; 5] = [
+    pub const ALL: [BackupUse; 6] = [
         BackupUse::NotChecked,
         BackupUse::QpVerified,
         BackupUse::QpUnverified,
         BackupUse::Escape,
+        BackupUse::Dogleg,
         BackupUse::EscapeUnverified,
     ];
 
@@ -110,13 +114,17 @@ impl BackupUse {
             BackupUse::QpVerified => "qp_verified",
             BackupUse::QpUnverified => "qp_unverified",
             BackupUse::Escape => "escape",
+            BackupUse::Dogleg => "dogleg",
             BackupUse::EscapeUnverified => "escape_unverified",
         }
     }
 
     /// Whether an escape (not the QP's answer) was applied.
     pub fn escaped(self) -> bool {
-        matches!(self, BackupUse::Escape | BackupUse::EscapeUnverified)
+        matches!(
+            self,
+            BackupUse::Escape | BackupUse::Dogleg | BackupUse::EscapeUnverified
+        )
     }
 }
 
@@ -565,7 +573,7 @@ impl Filter {
             if let Some(path) = dogleg_escape(&now, candidates, last_dogleg, dt) {
                 b.committed = Some(path.first);
                 b.dogleg = Some(path);
-                return Ok((command(&path.first), BackupUse::Escape, now.horizon));
+                return Ok((command(&path.first), BackupUse::Dogleg, now.horizon));
             }
         }
         let qp_feasible = !outcome.infeasible();
@@ -1619,7 +1627,7 @@ mod tests {
             .filter(|u| u.escaped())
             .map(|u| u.name())
             .collect();
-        assert_eq!(escaped, ["escape", "escape_unverified"]);
+        assert_eq!(escaped, ["escape", "dogleg", "escape_unverified"]);
     }
 
     #[test]

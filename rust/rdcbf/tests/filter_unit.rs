@@ -1065,7 +1065,7 @@ fn backup_dogleg_turns_or_waits_where_no_straight_escape_verifies() {
             continue;
         };
         assert!(!straight, "a dogleg where a straight escape verifies");
-        assert_eq!(r.backup, BackupUse::Escape, "{r:?}");
+        assert_eq!(r.backup, BackupUse::Dogleg, "{r:?}");
         assert_ne!(r_off.backup, BackupUse::Escape, "{r_off:?}");
         assert!(r_off.backup != BackupUse::QpVerified);
         // The first leg, applied as it is (no disturbance estimate yet), for whole periods.
@@ -1094,7 +1094,7 @@ fn backup_dogleg_turns_or_waits_where_no_straight_escape_verifies() {
         let (_, r2) = f.step(&q2, &u, &u_nom, &moved, DT).expect("step");
         kept += usize::from(matches!(
             r2.backup,
-            BackupUse::Escape | BackupUse::QpVerified
+            BackupUse::Escape | BackupUse::Dogleg | BackupUse::QpVerified
         ));
     }
     println!(
