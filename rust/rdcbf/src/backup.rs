@@ -786,7 +786,7 @@ pub fn escape_direction(k: usize) -> Vector3 {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     /// A seeded stream of uniform numbers in [0, 1) (xorshift64), for the random scenes.
@@ -1146,19 +1146,7 @@ mod tests {
 
     /// [`sampled_min`] for the backup that drives at `v_b` for `stop` s and then stands.
     fn sampled_min_stopping(s: &CheckSetup<'_>, v_b: &Vector3, stop: Real) -> Real {
-        let mut best = Real::INFINITY;
-        for k in 0..=20_000 {
-            let t = s.t0 + (s.horizon - s.t0) * k as Real / 20_000.0;
-            for (obs, &eps) in s.obstacles.iter().zip(s.eps_v) {
-                for cap in s.capsules {
-                    let off = obs.velocity * t - v_b * (t - s.t0).min(stop);
-                    let swerve = 0.5 * s.accel_scale * obs.accel_bound * t * t;
-                    let growth = eps * t + swerve + s.tube(cap.drift, t);
-                    best = best.min(exact_clearance(cap, obs, &off, margin_of(s, obs), growth));
-                }
-            }
-        }
-        best
+        sampled_min_dogleg(s, v_b, stop, &Vector3::zeros())
     }
 
     #[test]
@@ -1232,24 +1220,11 @@ mod tests {
         let mut next = uniform(0x5851_f42d_4c95_7f2du64);
         let (mut verified, mut rejected) = (0, 0);
         for _ in 0..400 {
-            let caps = leaning(0.3 * next());
-            let p = Point3::new(4.0 * next() - 2.0, 4.0 * next() - 2.0, 0.5);
             // Half of them structures, the rest movers.
-            let v = if next() < 0.5 {
-                Vector3::zeros()
-            } else {
-                Vector3::new(2.0 * next() - 1.0, 2.0 * next() - 1.0, 0.0) * 0.9
-            };
-            let o = if next() < 0.5 {
-                Obstacle::sphere(p, 0.1 + 0.2 * next(), v).unwrap()
-            } else {
-                pillar(p.x, p.y, [0.05 + 0.2 * next(), 0.05 + 0.2 * next()], v)
-            };
-            let accel = if next() < 0.7 { 0.0 } else { 3.0 * next() };
-            let obs = [o.with_accel_bound(accel).unwrap()];
-            let eps = [0.1 * next()];
+            let (caps, obs, eps, tube_gain) = random_scene(&mut next, 0.5);
+            let v = obs[0].velocity;
             let s = CheckSetup {
-                tube_gain: if next() < 0.5 { 0.0 } else { 10.0 },
+                tube_gain,
                 ..setup(&caps, &obs, &eps)
             };
             let dir = escape_direction((next() * ESCAPE_DIRECTIONS as Real) as usize);
@@ -1314,23 +1289,9 @@ mod tests {
         let mut next = uniform(0x2545_f491_4f6c_dd1du64);
         let (mut verified, mut rejected) = (0, 0);
         for _ in 0..400 {
-            let caps = leaning(0.3 * next());
-            let p = Point3::new(4.0 * next() - 2.0, 4.0 * next() - 2.0, 0.5);
-            let v = if next() < 0.3 {
-                Vector3::zeros()
-            } else {
-                Vector3::new(2.0 * next() - 1.0, 2.0 * next() - 1.0, 0.0) * 0.9
-            };
-            let o = if next() < 0.5 {
-                Obstacle::sphere(p, 0.1 + 0.2 * next(), v).unwrap()
-            } else {
-                pillar(p.x, p.y, [0.05 + 0.2 * next(), 0.05 + 0.2 * next()], v)
-            };
-            let accel = if next() < 0.7 { 0.0 } else { 3.0 * next() };
-            let obs = [o.with_accel_bound(accel).unwrap()];
-            let eps = [0.1 * next()];
+            let (caps, obs, eps, tube_gain) = random_scene(&mut next, 0.3);
             let s = CheckSetup {
-                tube_gain: if next() < 0.5 { 0.0 } else { 10.0 },
+                tube_gain,
                 t0: if next() < 0.5 { 0.0 } else { 0.02 },
                 ..setup(&caps, &obs, &eps)
             };
@@ -1413,13 +1374,9 @@ mod tests {
         assert!(verified > 30 && failed > 30, "{verified} / {failed}");
     }
 
-    #[test]
-    fn waiting_for_a_crosser_then_leaving_behind_it_verifies_where_no_straight_escape_does() {
-        // The workspace leaves the robot only a lane toward -y (every other escape leaves it
-        // within the horizon). A sphere crosses that lane now, moving +x; another comes head
-        // on from +x. Standing still, the head-on one arrives; driving down the lane at once
-        // meets the crosser. Waiting 0.7 s, then driving down the lane, passes behind it.
-        let caps = robot();
+    /// The traffic of the lane scene: a sphere crossing the lane toward -y now (moving +x) and
+    /// one coming head on from `head_on_x` along the x axis, both at 0.9 m/s.
+    pub(crate) fn lane_traffic(head_on_x: Real) -> [Obstacle; 2] {
         let crosser = Obstacle::sphere(
             Point3::new(-0.45, -0.5, 0.5),
             0.15,
@@ -1427,12 +1384,49 @@ mod tests {
         )
         .unwrap();
         let head_on = Obstacle::sphere(
-            Point3::new(1.2, 0.0, 0.5),
+            Point3::new(head_on_x, 0.0, 0.5),
             0.15,
             Vector3::new(-0.9, 0.0, 0.0),
         )
         .unwrap();
-        let obs = [crosser, head_on];
+        [crosser, head_on]
+    }
+
+    /// One obstacle drawn for the dense-sampling tests (a sphere or a pillar within 2 m,
+    /// standing with probability `static_share`, else moving at up to 0.9 m/s along each
+    /// axis, sometimes with an acceleration bound), its `eps_v`, a leaning robot capsule and a
+    /// tube gain (0 or 10).
+    fn random_scene(
+        next: &mut impl FnMut() -> Real,
+        static_share: Real,
+    ) -> ([CapsuleSnapshot; 1], [Obstacle; 1], [Real; 1], Real) {
+        let caps = leaning(0.3 * next());
+        let p = Point3::new(4.0 * next() - 2.0, 4.0 * next() - 2.0, 0.5);
+        let v = if next() < static_share {
+            Vector3::zeros()
+        } else {
+            Vector3::new(2.0 * next() - 1.0, 2.0 * next() - 1.0, 0.0) * 0.9
+        };
+        let o = if next() < 0.5 {
+            Obstacle::sphere(p, 0.1 + 0.2 * next(), v).unwrap()
+        } else {
+            pillar(p.x, p.y, [0.05 + 0.2 * next(), 0.05 + 0.2 * next()], v)
+        };
+        let accel = if next() < 0.7 { 0.0 } else { 3.0 * next() };
+        let obs = [o.with_accel_bound(accel).unwrap()];
+        let eps = [0.1 * next()];
+        let gain = if next() < 0.5 { 0.0 } else { 10.0 };
+        (caps, obs, eps, gain)
+    }
+
+    #[test]
+    fn waiting_for_a_crosser_then_leaving_behind_it_verifies_where_no_straight_escape_does() {
+        // The workspace leaves the robot only a lane toward -y (every other escape leaves it
+        // within the horizon). A sphere crosses that lane now, moving +x; another comes head
+        // on from +x. Standing still, the head-on one arrives; driving down the lane at once
+        // meets the crosser. Waiting 0.7 s, then driving down the lane, passes behind it.
+        let caps = robot();
+        let obs = lane_traffic(1.2);
         let eps = [0.02, 0.02];
         let s = CheckSetup {
             workspace: Some((Point3::origin(), [-0.3, 0.3, -3.0, 0.3])),

@@ -1529,19 +1529,7 @@ mod tests {
         // The workspace leaves a lane toward -y; a sphere crosses it now, another comes head
         // on. No straight escape verifies; waiting 0.7 s and then taking the lane does.
         let caps = [upright_capsule()];
-        let crosser = Obstacle::sphere(
-            Point3::new(-0.45, -0.5, 0.5),
-            0.15,
-            Vector3::new(0.9, 0.0, 0.0),
-        )
-        .unwrap();
-        let head_on = Obstacle::sphere(
-            Point3::new(1.3, 0.0, 0.5),
-            0.15,
-            Vector3::new(-0.9, 0.0, 0.0),
-        )
-        .unwrap();
-        let obs = [crosser, head_on];
+        let obs = crate::backup::tests::lane_traffic(1.3);
         let eps = [0.02, 0.02];
         let p = FilterParams {
             backup_turn: 0.0,

@@ -701,6 +701,16 @@ fn backup_direct_applies_an_unverified_escape_clear_of_structures_as_it_is() {
     assert_eq!(r_b.backup, BackupUse::QpVerified);
 }
 
+/// `obs` one control period on, each moved by its measured velocity.
+fn moved_on(obs: &[Obstacle]) -> Vec<Obstacle> {
+    obs.iter()
+        .map(|o| {
+            o.moved_to(&(o.position() + o.velocity * DT), &o.velocity)
+                .expect("moved")
+        })
+        .collect()
+}
+
 /// The nominal of the escape tests: the base ahead at 0.5 m/s, the arm still.
 fn ahead() -> VectorN {
     let mut u = VectorN::zeros();
@@ -815,13 +825,7 @@ fn backup_hysteresis_keeps_the_committed_unverified_escape_within_its_bonus() {
         let u_nom = ahead();
         let (u1, _) = f.step(&q, &qdot, &u_nom, &obs, DT).expect("step");
         let q2 = q + u1 * DT;
-        let moved: Vec<Obstacle> = obs
-            .iter()
-            .map(|o| {
-                o.moved_to(&(o.position() + o.velocity * DT), &o.velocity)
-                    .expect("moved")
-            })
-            .collect();
+        let moved = moved_on(&obs);
         let verdicts = f.explain_escapes(&q2, &u_nom, &moved, DT).expect("explain");
         let (u2, r2) = f.step(&q2, &u1, &u_nom, &moved, DT).expect("step");
         // (The QP's answer may still verify from the next state; an escape that fails at once
@@ -1083,13 +1087,7 @@ fn backup_dogleg_turns_or_waits_where_no_straight_escape_verifies() {
             turned += 1;
         }
         // One period on, every obstacle moved by its velocity, the robot by the command.
-        let moved: Vec<Obstacle> = obs
-            .iter()
-            .map(|o| {
-                o.moved_to(&(o.position() + o.velocity * DT), &o.velocity)
-                    .expect("moved")
-            })
-            .collect();
+        let moved = moved_on(&obs);
         let q2 = q + u * DT;
         let (_, r2) = f.step(&q2, &u, &u_nom, &moved, DT).expect("step");
         kept += usize::from(matches!(
