@@ -2,7 +2,9 @@
 //! Chen and Panagou, with backup trajectories in the sense of Gurriet et al.'s backup CBFs).
 //!
 //! A backup is an escape of the base: hold the arm's posture, drive the base at a constant
-//! velocity `v_b` in the floor plane (or stand still, `v_b = 0`). While it runs the robot moves
+//! velocity `v_b` in the floor plane (or stand still, `v_b = 0`), or along a [`BasePath`] of two
+//! such legs (stop short of a structure, or a dogleg); `v_b (t - t0)` below is then the path's
+//! displacement and `L` the larger of the two legs' closing speeds. While it runs the robot moves
 //! as a rigid body, so its capsules at time `t` are the capsules of now translated by
 //! `v_b (t - t0)`: no forward kinematics along the way. The obstacles move with their measured
 //! velocities `v_hat`; what the shield cannot know grows the required distance linearly in time:

@@ -715,19 +715,15 @@ impl Filter {
             .enumerate()
             .map(|(k, v)| {
                 let verdict = setup.check(v, Real::NEG_INFINITY);
-                let mut blocker: Option<(usize, Real)> = None;
-                for j in 0..obstacles.len() {
-                    let alone = CheckSetup {
-                        obstacles: &obstacles[j..=j],
-                        eps_v: &eps_v[j..=j],
-                        workspace: None,
-                        ..setup
-                    };
-                    let one = alone.check(v, Real::NEG_INFINITY);
-                    if !one.verified && blocker.is_none_or(|(_, t)| one.survival < t) {
-                        blocker = Some((j, one.survival));
-                    }
+                // The obstacle whose pairs fail soonest, the workspace aside (the full walk's
+                // blocker is the one each obstacle's own walk would name: a unit test in
+                // backup.rs compares them).
+                let blocker = CheckSetup {
+                    workspace: None,
+                    ..setup
                 }
+                .check(v, Real::NEG_INFINITY)
+                .blocker;
                 let stop = if verdict.verified {
                     None
                 } else {
@@ -737,7 +733,7 @@ impl Filter {
                     velocity: *v,
                     committed: k == 0 && self.backup.committed.is_some(),
                     verdict,
-                    blocker: blocker.map(|(j, _)| j),
+                    blocker,
                     stop,
                     penetration: setup.penetration_parts(v, PENETRATION_SAMPLES),
                     graded_share: if verdict.verified {
