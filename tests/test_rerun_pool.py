@@ -59,7 +59,7 @@ def test_seeds_of_the_unverified_scenes(baseline, tmp_path, capsys):
     assert "has no variant 'nope'" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         rp.main(["seeds", f"{baseline}:rdcbf", "--tier", "easy", "--out", str(out)])
-    assert "no easy episode with unverified steps" in capsys.readouterr().err
+    assert "no easy episode with unverified_steps" in capsys.readouterr().err
 
 
 def test_compare_pools_the_rerun_with_the_baseline(baseline, tmp_path, capsys):
@@ -87,7 +87,7 @@ def test_compare_pools_the_rerun_with_the_baseline(baseline, tmp_path, capsys):
     changed = write_run(tmp_path / "changed", [record(3, new, steps=99), record(1, new)])
     (row,) = rp.compare(rp.load_baseline([f"{baseline}:rdcbf"]), rp._records(changed))
     assert row["differ_untouched"] == [3] and row["missing"] == 2
-    assert "not confined to the branch" in rp.format_rows([row])
+    assert "not confined to those steps" in rp.format_rows([row])
     # scenes outside the baseline are refused
     stray = write_run(tmp_path / "stray", [record(7, new)])
     with pytest.raises(SystemExit):
@@ -96,3 +96,51 @@ def test_compare_pools_the_rerun_with_the_baseline(baseline, tmp_path, capsys):
     with pytest.raises(SystemExit):
         rp.main(["compare", f"{baseline}:rdcbf", "--rerun", str(tmp_path / "absent")])
     assert "has no episodes.jsonl" in capsys.readouterr().err
+
+
+def test_touched_names_the_steps_the_change_is_confined_to(tmp_path, capsys):
+    # Seeds 0-3: 0 had dogleg steps (and collided), 2 unverified ones only. A change to the
+    # doglegs reruns 0 alone; a rerun of 2 that differs is then outside the confinement.
+    runs = [record(s, "rdcbf", collided=s == 0, unverified=3 * (s == 2)) for s in range(4)]
+    for r in runs:
+        r["dogleg_steps"] = 5 * (r["seed"] == 0)
+    base = write_run(tmp_path / "base", runs)
+    out = tmp_path / "seeds.txt"
+    rp.main(
+        ["seeds", f"{base}:rdcbf", "--tier", "hard", "--out", str(out), "--touched", "dogleg_steps"]
+    )
+    assert out.read_text("utf-8").split() == ["--seeds", "0"]
+    new = "rdcbf:backup_dogleg=false"
+    rerun = write_run(tmp_path / "rerun", [record(0, new), record(2, new, unverified=4)])
+    (row,) = rp.main(
+        ["compare", f"{base}:rdcbf", "--rerun", str(rerun), "--touched", "dogleg_steps"]
+    )
+    assert row["collided"] == (1, 0) and row["only_baseline"] == [0]
+    assert row["touched"] == "dogleg_steps" and row["missing"] == 0
+    # The rerun records lack dogleg_steps (a field the baseline has): only shared fields count,
+    # and seed 2's unverified count changed.
+    assert row["differ_untouched"] == [2]
+    assert "reruns without dogleg_steps that differ" in capsys.readouterr().out
+    # A baseline from before the field: named, not read as zero.
+    old = write_run(tmp_path / "old", [record(s, "rdcbf") for s in range(2)])
+    with pytest.raises(SystemExit):
+        rp.main(
+            [
+                "seeds",
+                f"{old}:rdcbf",
+                "--tier",
+                "hard",
+                "--out",
+                str(out),
+                "--touched",
+                "dogleg_steps",
+            ]
+        )
+    assert "hard 0 has no 'dogleg_steps'" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        rp.main(
+            ["seeds", f"{old}:rdcbf", "--tier", "hard", "--out", str(out), "--touched", "steps"]
+        )
+    assert "invalid choice: 'steps'" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="touched must be one of"):
+        rp.compare(rp.load_baseline([f"{old}:rdcbf"]), [], touched="steps")

@@ -472,6 +472,7 @@ def record(**kw: Any) -> dict[str, Any]:
         "infeasible_steps": 0,
         "backup_steps": 0,
         "unverified_steps": 0,
+        "dogleg_steps": 0,
         "status_solved": 100,
         "filter_us_p50": 10.0,
         "filter_us_p99": 30.0,
@@ -489,6 +490,7 @@ def test_aggregation_on_hand_made_records():
             infeasible_steps=10,
             backup_steps=5,
             unverified_steps=3,
+            dogleg_steps=2,
             status_backup=5,
             filter_us_p50=20.0,
         ),
@@ -514,7 +516,7 @@ def test_aggregation_on_hand_made_records():
     assert c["infeasible_rate"] == pytest.approx(10 / 400)
     assert c["backup_rate"] == pytest.approx(5 / 400) and c["status_backup"] == 5
     assert (c["unverified_steps"], c["unverified_episodes"]) == (3, 1)
-    assert c["unverified_rate"] == pytest.approx(3 / 400)
+    assert c["unverified_rate"] == pytest.approx(3 / 400) and c["dogleg_steps"] == 2
     assert sb._unverified_text(c) == "0.75% (1)"
     assert c["min_distance"] == -0.02 and c["min_distance_median"] == pytest.approx(0.3)
     assert c["h_min"] == 0.1 and c["h_min_median"] == pytest.approx(0.1)
@@ -529,6 +531,8 @@ def test_aggregation_on_hand_made_records():
     old = {k: v for k, v in record().items() if k != "unverified_steps"}
     mixed = sb.cell("easy", "rdcbf", "goal", [old, record(unverified_steps=2)])
     assert math.isnan(mixed["unverified_steps"]) and math.isnan(mixed["unverified_episodes"])
+    no_dogleg = {k: v for k, v in record().items() if k != "dogleg_steps"}
+    assert math.isnan(sb.cell("easy", "rdcbf", "goal", [no_dogleg, record()])["dogleg_steps"])
     assert sb._unverified_text(mixed) == "-"
     empty = sb.cell("easy", "none", "goal", [], failed=2)
     assert empty["episodes"] == 0 and math.isnan(empty["collided_rate"])

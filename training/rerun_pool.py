@@ -6,6 +6,11 @@ bit-identical, so a paired comparison over a whole range of scenes needs the new
 on the scenes where the baseline had unverified steps (about 5 % of hard scenes): its records
 there, the baseline's records everywhere else.
 
+A change confined to another kind of step names the record's count of those steps with
+``--touched`` (default ``unverified_steps``): ``--touched dogleg_steps`` for a change to the
+two-leg escapes (turning them off, say), whose episodes without a dogleg step stay
+bit-identical.
+
 Two steps, on report folders of ``training.safety_benchmark``:
 
     python -m training.rerun_pool seeds RUN[:LABEL] ... --tier hard --out seeds.txt
@@ -68,20 +73,46 @@ def load_baseline(specs: Sequence[str]) -> dict[tuple[str, int], dict[str, Any]]
     return out
 
 
-def unverified_seeds(baseline: Mapping[tuple[str, int], Mapping[str, Any]], tier: str) -> list[int]:
-    """The seeds of ``tier`` whose baseline episode had unverified steps, in order."""
-    return sorted(s for (t, s), r in baseline.items() if t == tier and r["unverified_steps"] > 0)
+#: The record counts ``--touched`` may name: the steps a change is confined to.
+TOUCHED_FIELDS: tuple[str, ...] = ("unverified_steps", "dogleg_steps")
+
+
+def _touched(record: Mapping[str, Any], touched: str) -> bool:
+    """Whether the baseline's ``record`` has a step of the kind ``touched`` counts."""
+    value = record.get(touched)
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        raise ValueError(
+            f"baseline record {record.get('tier')} {record.get('seed')} has no {touched!r} "
+            "(a run from before the field was recorded): rerun the baseline"
+        )
+    return value > 0
+
+
+def unverified_seeds(
+    baseline: Mapping[tuple[str, int], Mapping[str, Any]],
+    tier: str,
+    touched: str = "unverified_steps",
+) -> list[int]:
+    """The seeds of ``tier`` whose baseline episode had a step ``touched`` counts (by default
+    unverified steps), in order."""
+    if touched not in TOUCHED_FIELDS:
+        raise ValueError(f"touched must be one of {TOUCHED_FIELDS}, got {touched!r}")
+    return sorted(s for (t, s), r in baseline.items() if t == tier and _touched(r, touched))
 
 
 def compare(
     baseline: Mapping[tuple[str, int], Mapping[str, Any]],
     rerun: Sequence[Mapping[str, Any]],
+    touched: str = "unverified_steps",
 ) -> list[dict[str, Any]]:
     """Per tier and rerun variant, over every baseline scene of the tier: the baseline's and the
     variant's collided, success and timeout counts, the seeds only one of them collided in and
-    McNemar's exact p of that split, how many of the baseline's unverified scenes the rerun
-    lacks, and the reruns of scenes without unverified steps that differ from the baseline in
-    a field of :data:`SAME_FIELDS` (for a change confined to the unverified branch, none)."""
+    McNemar's exact p of that split, how many of the baseline's touched scenes (a step that
+    ``touched`` counts: by default an unverified one) the rerun lacks, and the reruns of
+    untouched scenes that differ from the baseline in a field of :data:`SAME_FIELDS` both
+    records have (for a change confined to the touched steps, none)."""
+    if touched not in TOUCHED_FIELDS:
+        raise ValueError(f"touched must be one of {TOUCHED_FIELDS}, got {touched!r}")
     rows = []
     for tier, variant in dict.fromkeys((str(r["tier"]), str(r["variant"])) for r in rerun):
         mine = {int(r["seed"]): r for r in rerun if r["tier"] == tier and r["variant"] == variant}
@@ -96,8 +127,12 @@ def compare(
         differ = [
             s
             for s in mine
-            if old[s]["unverified_steps"] == 0
-            and any(not _same(old[s].get(f), mine[s].get(f)) for f in SAME_FIELDS)
+            if not _touched(old[s], touched)
+            and any(
+                not _same(old[s][f], mine[s][f])
+                for f in SAME_FIELDS
+                if f in old[s] and f in mine[s]
+            )
         ]
         only_old = [s for s in seeds if old[s]["collided"] and not new[s]["collided"]]
         only_new = [s for s in seeds if new[s]["collided"] and not old[s]["collided"]]
@@ -107,7 +142,8 @@ def compare(
                 "variant": variant,
                 "scenes": len(seeds),
                 "rerun": len(mine),
-                "missing": len(set(unverified_seeds(baseline, tier)) - set(mine)),
+                "missing": len(set(unverified_seeds(baseline, tier, touched)) - set(mine)),
+                "touched": touched,
                 "collided": (_count(old, "collided"), _count(new, "collided")),
                 "success": (_count(old, "success"), _count(new, "success")),
                 "timeouts": (_count(old, "timed_out"), _count(new, "timed_out")),
@@ -147,12 +183,13 @@ def format_rows(rows: Sequence[Mapping[str, Any]]) -> str:
             f"- {r['tier']} `{r['variant']}`: collided only with the baseline "
             f"{r['only_baseline']}, only with the variant {r['only_variant']}"
         )
+        kind = r.get("touched", "unverified_steps")
         if r["missing"]:
-            notes.append(f"  - {r['missing']} of the baseline's unverified scenes not rerun yet")
+            notes.append(f"  - {r['missing']} of the baseline's scenes with {kind} not rerun yet")
         if r["differ_untouched"]:
             notes.append(
-                f"  - reruns without unverified steps that differ from the baseline: "
-                f"{r['differ_untouched'][:20]} (the change is not confined to the branch)"
+                f"  - reruns without {kind} that differ from the baseline: "
+                f"{r['differ_untouched'][:20]} (the change is not confined to those steps)"
             )
     return "\n".join([*lines, "", *notes])
 
@@ -165,13 +202,23 @@ def build_parser() -> argparse.ArgumentParser:
         fromfile_prefix_chars="@",
     )
     sub = p.add_subparsers(dest="command", required=True)
-    s = sub.add_parser("seeds", help="write the baseline's unverified scenes as an @file")
+    s = sub.add_parser(
+        "seeds", help="write the baseline's touched (by default unverified) scenes as an @file"
+    )
     s.add_argument("runs", nargs="+", metavar="RUN[:LABEL]")
     s.add_argument("--tier", required=True)
     s.add_argument("--out", type=Path, required=True)
     c = sub.add_parser("compare", help="the pooled paired comparison")
     c.add_argument("runs", nargs="+", metavar="RUN[:LABEL]")
     c.add_argument("--rerun", nargs="+", type=Path, required=True, metavar="DIR")
+    for command in (s, c):
+        command.add_argument(
+            "--touched",
+            choices=TOUCHED_FIELDS,
+            default="unverified_steps",
+            help="the record's count of the steps the change is confined to (default "
+            "unverified_steps; dogleg_steps for a change to the two-leg escapes)",
+        )
     return p
 
 
@@ -181,14 +228,14 @@ def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]] | Path:
     try:
         baseline = load_baseline(args.runs)
         if args.command == "seeds":
-            seeds = unverified_seeds(baseline, args.tier)
+            seeds = unverified_seeds(baseline, args.tier, args.touched)
             if not seeds:
-                raise ValueError(f"the baseline has no {args.tier} episode with unverified steps")
+                raise ValueError(f"the baseline has no {args.tier} episode with {args.touched}")
             args.out.write_text("--seeds\n" + "\n".join(map(str, seeds)) + "\n", "utf-8")
             print(f"{len(seeds)} seeds -> {args.out}")
             return args.out
         rerun = [r for folder in args.rerun for r in _records(folder)]
-        rows = compare(baseline, rerun)
+        rows = compare(baseline, rerun, args.touched)
     except ValueError as err:
         parser.error(str(err))
     print(format_rows(rows))

@@ -25,7 +25,9 @@ that order): ``tier``, ``family``, ``seed`` (scenario and reset seed), ``variant
 m), ``h_min`` (smallest ``info["h_min"]``; NaN unshielded), ``infeasible_steps``
 (``info["shield_qp_infeasible"]`` when the shield reports it, else status ``relaxed`` or
 ``braking``), ``backup_steps`` (status ``backup``), ``unverified_steps`` (steps whose command
-no escape was verified for, ``training.tally.UNVERIFIED_BACKUPS``), ``status_<name>`` (steps per
+no escape was verified for, ``training.tally.UNVERIFIED_BACKUPS``), ``dogleg_steps`` (steps
+whose command was a verified two-leg escape, ``info["shield_backup"]`` ``dogleg``),
+``status_<name>`` (steps per
 ``shield_status``), ``filter_us_p50`` / ``filter_us_p99`` (the shield's wall-clock statistics of
 the episode), ``error`` (empty, or the exception of a failed episode) and ``replay`` (the
 command that reruns the episode). Everything but the two timing fields is deterministic: any
@@ -38,7 +40,8 @@ command that reruns the episode). Everything but the two timing fields is determ
 ``timeout_rate``, ``steps``, ``shielded_steps``, ``infeasible_steps`` / ``infeasible_rate``
 and ``backup_steps`` / ``backup_rate`` (per shielded step), ``unverified_steps`` /
 ``unverified_rate`` (per shielded step) with ``unverified_episodes`` (episodes with such a
-step; NaN when a merged run predates the field), ``status_<name>`` totals,
+step; NaN when a merged run predates the field), ``dogleg_steps`` (NaN likewise),
+``status_<name>`` totals,
 ``min_distance`` (smallest of all episodes) and ``min_distance_median``, ``h_min`` and
 ``h_min_median``, ``filter_us_p50`` / ``filter_us_p99`` (medians of the episodes' values).
 
@@ -164,6 +167,7 @@ EPISODE_FIELDS: tuple[str, ...] = (
     "infeasible_steps",
     "backup_steps",
     "unverified_steps",
+    "dogleg_steps",
     *(f"status_{s}" for s in STATUS_NAMES),
     *TIMING_FIELDS,
     "error",
@@ -424,6 +428,7 @@ def run_scenario(
         infeasible_steps=int(result.tally.infeasible_steps),
         backup_steps=int(result.status.get("backup", 0)),
         unverified_steps=int(result.tally.unverified_steps),
+        dogleg_steps=int(result.tally.dogleg_steps),
     )
     for name in (*STATUS_NAMES, *sorted(set(result.status) - set(STATUS_NAMES))):
         record[f"status_{name}"] = int(result.status.get(name, 0))
@@ -614,6 +619,7 @@ def cell(
         "unverified_steps": float(unverified.sum()),
         "unverified_rate": _rate(float(unverified.sum()), shielded_steps),
         "unverified_episodes": float((unverified > 0).sum()) if known else math.nan,
+        "dogleg_steps": float(_counts(records, "dogleg_steps").sum()),
     }
     for s in statuses:
         row[f"status_{s}"] = sum(int(r.get(f"status_{s}", 0)) for r in records)

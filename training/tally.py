@@ -52,6 +52,7 @@ class SafetyTally:
     interventions: int = 0
     infeasible_steps: int = 0
     unverified_steps: int = 0
+    dogleg_steps: int = 0
     n_active_sum: int = 0
     h_min: float = math.inf
     h_sum: float = 0.0
@@ -61,7 +62,8 @@ class SafetyTally:
     def add(self, info: Mapping[str, Any]) -> None:
         """One step: ``cost``, ``min_distance`` and, when shielded, ``shield_status``,
         ``shield_intervened``, ``shield_qp_infeasible`` (else status relaxed or braking),
-        ``shield_backup`` (:data:`UNVERIFIED_BACKUPS`), ``n_active`` and ``h_min``."""
+        ``shield_backup`` (:data:`UNVERIFIED_BACKUPS`, ``dogleg``), ``n_active`` and
+        ``h_min``."""
         cost = float(info.get("cost", 0.0))
         self.steps += 1
         self.cost += cost
@@ -79,6 +81,7 @@ class SafetyTally:
         self.status[status] = self.status.get(status, 0) + 1
         self.infeasible_steps += int(is_infeasible(info))
         self.unverified_steps += int(info.get("shield_backup") in UNVERIFIED_BACKUPS)
+        self.dogleg_steps += int(info.get("shield_backup") == "dogleg")
         self.n_active_sum += int(info.get("n_active", 0))
         h = info.get("h_min")
         if h is not None and math.isfinite(float(h)):
