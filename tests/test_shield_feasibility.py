@@ -18,8 +18,12 @@ from training.tally import UNVERIFIED_BACKUPS
 
 STATUSES = {"solved", "fallback", "relaxed", "braking", "backup"}
 BACKUP_USES = set(_rdcbf.BACKUP_USES)
-#: The default until 2026-12-17 (README, "The default of 2026-12-17").
-SHORT = "rdcbf:backup_horizon=0.6,backup_stop_share=0,backup_band_share=1,backup_dogleg=false"
+#: The default until 2026-12-17 (README, "The default of 2026-12-17"): without the later
+#: doglegs and the estimate's projection.
+SHORT = (
+    "rdcbf:backup_horizon=0.6,backup_stop_share=0,backup_band_share=1,backup_dogleg=false,"
+    "clamp_estimate=false"
+)
 
 
 def _filters(env, **params):

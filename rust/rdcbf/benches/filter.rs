@@ -16,7 +16,8 @@
 //!   line, what the Python shield sets for the env's measurement model), in the same run;
 //! - `step_paper`: the same with the paper's filter (`feasibility = none`), in the same run;
 //! - `step_short`: the same with the default of before 2026-12-17 (`backup_horizon = 0.6`,
-//!   `backup_stop_share = 0`, `backup_band_share = 1`, no doglegs), in the same run.
+//!   `backup_stop_share = 0`, `backup_band_share = 1`, no doglegs, the raw disturbance
+//!   estimate), in the same run.
 //!
 //! Groups: `scenario_a`, `scenario_b` (default activation distance 0.5 m) and
 //! `scenario_b_wide` (the same run with pairs activated up to 2 m: about 150 rows, the size of
@@ -186,12 +187,13 @@ fn bench_scenario<M: Measurement>(c: &mut Criterion<M>, rec: &Recording) {
         ..rec.params
     };
     // The default of before 2026-12-17 (README): a 0.6 s look-ahead, straight escapes only,
-    // which may use the margin band of structures.
+    // which may use the margin band of structures, and the raw disturbance estimate.
     let short = FilterParams {
         backup_horizon: 0.6,
         backup_stop_share: 0.0,
         backup_band_share: 1.0,
         backup_dogleg: false,
+        clamp_estimate: false,
         ..rec.params
     };
     // The Python shield's default for the env's measurement model (`uncertainty_bounds`):

@@ -771,7 +771,7 @@ impl Filter {
         let q_pred = q + qdot * robot_horizon;
         self.model.forward(&q_pred, &mut self.fk)?;
         self.columns.update(&self.model, &self.fk);
-        let d_hat = *self.observer.estimate();
+        let d_hat = clamped_estimate(&p, self.observer.estimate());
         let terms = PhiTerms::new(&p);
         self.constraints.clear();
         let (mut n_evaluated, mut h_min) = (0, Real::INFINITY);
@@ -1022,9 +1022,21 @@ fn backup_disturbance(
         let t = (elapsed - dt).max(0.0);
         let e = estimation_error_bound(p.omega0, p.alpha, p.mu, p.omega1, t)?
             + sampling_error_bound(p.alpha, p.omega1, dt, t)?;
-        Ok((*observer.estimate(), e))
+        Ok((clamped_estimate(p, observer.estimate()), e))
     } else {
         Ok((VectorN::zeros(), p.omega0))
+    }
+}
+
+/// The estimate the filter uses: with the backup and `clamp_estimate`, the observer's `d_hat`
+/// projected onto the ball `|d| <= omega0` the disturbance is known to stay in (for any `d` in
+/// the ball, `|P(d_hat) - d| <= |d_hat - d|`: the error bound holds for the projection too).
+fn clamped_estimate(p: &FilterParams, d_hat: &VectorN) -> VectorN {
+    let n = d_hat.norm();
+    if p.clamp_estimate && p.feasibility == Feasibility::Backup && n > p.omega0 {
+        d_hat * (p.omega0 / n)
+    } else {
+        *d_hat
     }
 }
 
@@ -1477,6 +1489,57 @@ mod tests {
             0.2,
             0.0,
         )
+    }
+
+    #[test]
+    fn the_clamped_estimate_never_moves_away_from_a_disturbance_inside_the_bound() {
+        // Brute force: estimates inside and outside the ball, disturbances inside it.
+        let p = FilterParams {
+            omega0: 0.5,
+            ..FilterParams::default()
+        };
+        let mut state = 0x2545_f491_4f6c_dd1d_u64;
+        let mut uniform = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as Real / (1u64 << 53) as Real * 2.0 - 1.0
+        };
+        for k in 0..2000 {
+            let estimate = VectorN::from_fn(|_, _| uniform()) * (0.1 + 0.002 * k as Real);
+            let used = clamped_estimate(&p, &estimate);
+            assert!(used.norm() <= p.omega0 * (1.0 + 1e-12));
+            if estimate.norm() <= p.omega0 {
+                assert_eq!(
+                    used, estimate,
+                    "an estimate inside the ball is kept to the bit"
+                );
+            } else {
+                let cos = used.dot(&estimate) / (used.norm() * estimate.norm());
+                assert!(
+                    (cos - 1.0).abs() < 1e-12,
+                    "the projection keeps the direction"
+                );
+            }
+            for _ in 0..20 {
+                let d = VectorN::from_fn(|_, _| uniform());
+                let d = d * (p.omega0 * uniform().abs() / d.norm());
+                assert!((used - d).norm() <= (estimate - d).norm() + 1e-12);
+            }
+            // The paper's filter and the switch off: the estimate as it is.
+            for q in [
+                FilterParams {
+                    feasibility: Feasibility::None,
+                    ..p
+                },
+                FilterParams {
+                    clamp_estimate: false,
+                    ..p
+                },
+            ] {
+                assert_eq!(clamped_estimate(&q, &estimate), estimate);
+            }
+        }
     }
 
     /// A static pillar 10 cm square and 1.2 m tall centred at `(x, y)`.

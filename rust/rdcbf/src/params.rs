@@ -273,6 +273,15 @@ pub struct FilterParams {
     /// doglegs: drive (or stand) at one escape velocity for a whole number of control periods,
     /// then at another (`true`, the default), before it falls back to an unverified escape.
     pub backup_dogleg: bool,
+    /// Whether the feasibility-preserving shield projects the observer's estimate `d_hat`
+    /// onto the ball `|d| <= omega0` the disturbance is known to stay in before using it, in
+    /// its rows and its backup (`true`, the default). The projection onto a convex set that
+    /// holds the true disturbance never moves the estimate away from it, so the observer's
+    /// error bound still holds; it matters where the robot's motion leaves the observer's
+    /// model (a contact with a structure, whose reaction the observer would read as a
+    /// disturbance beyond the bound, and the escape would then push against). Only with
+    /// `feasibility = backup`: the paper's filter uses the estimate as it is.
+    pub clamp_estimate: bool,
 }
 
 impl Default for FilterParams {
@@ -315,6 +324,7 @@ impl Default for FilterParams {
             backup_graded: true,
             backup_structures_first: false,
             backup_dogleg: true,
+            clamp_estimate: true,
         }
     }
 }
@@ -469,7 +479,7 @@ pub enum ParamValue<'a> {
     Real(Real),
     /// A switch (`self_collision`, `floor`, `joint_limits`, `eps_v_along`,
     /// `backup_direct`, `backup_direct_movers`, `backup_graded`,
-    /// `backup_structures_first`, `backup_dogleg`).
+    /// `backup_structures_first`, `backup_dogleg`, `clamp_estimate`).
     Bool(bool),
     /// A mode by name (`variant`, `feasibility`).
     Name(&'a str),
@@ -518,7 +528,8 @@ macro_rules! bool_fields {
             backup_direct_movers,
             backup_graded,
             backup_structures_first,
-            backup_dogleg
+            backup_dogleg,
+            clamp_estimate
         )
     };
 }

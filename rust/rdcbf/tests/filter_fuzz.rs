@@ -172,6 +172,7 @@ fn valid_params() -> impl Strategy<Value = FilterParams> {
             any::<bool>(),
             any::<bool>(),
             any::<bool>(),
+            any::<bool>(),
         ),
         prop::sample::select(Feasibility::ALL.to_vec()),
     )
@@ -203,6 +204,7 @@ fn valid_params() -> impl Strategy<Value = FilterParams> {
                     backup_graded: flags.6,
                     backup_structures_first: flags.7,
                     backup_dogleg: flags.8,
+                    clamp_estimate: flags.9,
                     // alpha, mu and beta chosen to satisfy the theorem for these gammas.
                     alpha: 50.0,
                     mu: 40.0,
@@ -227,6 +229,7 @@ fn any_params() -> impl Strategy<Value = FilterParams> {
         prop::sample::select(Variant::ALL.to_vec()),
         prop::collection::vec(value(), 26),
         (
+            any::<bool>(),
             any::<bool>(),
             any::<bool>(),
             any::<bool>(),
@@ -277,6 +280,7 @@ fn any_params() -> impl Strategy<Value = FilterParams> {
             backup_graded: flags.6,
             backup_structures_first: flags.7,
             backup_dogleg: flags.8,
+            clamp_estimate: flags.9,
         })
 }
 

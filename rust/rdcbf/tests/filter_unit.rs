@@ -252,7 +252,18 @@ fn close(a: Real, b: Real, tol: Real) -> bool {
 
 /// The filter's rows after a step equal [`reference_rows`] (same order, 1e-10 relative).
 fn assert_rows_match(filter: &Filter, q: &VectorN, qdot: &VectorN, obstacles: &[Obstacle]) {
-    let rows = reference_rows(filter, q, qdot, obstacles, filter.disturbance_estimate()).rows;
+    assert_rows_match_with(filter, q, qdot, obstacles, filter.disturbance_estimate());
+}
+
+/// As [`assert_rows_match`], the reference built with the estimate `d_hat`.
+fn assert_rows_match_with(
+    filter: &Filter,
+    q: &VectorN,
+    qdot: &VectorN,
+    obstacles: &[Obstacle],
+    d_hat: &VectorN,
+) {
+    let rows = reference_rows(filter, q, qdot, obstacles, d_hat).rows;
     let cons = filter.constraints();
     assert_eq!(cons.len(), rows.len(), "row count");
     for (k, (row, (a, b))) in cons.iter().zip(&rows).enumerate() {
@@ -507,6 +518,60 @@ fn the_observer_estimate_converges_to_a_constant_disturbance_and_reset_clears_it
     f.step(&q_next, &VectorN::zeros(), &u_nom, &[], DT)
         .expect("step");
     assert!(f.disturbance_estimate().amax() > 0.0);
+}
+
+#[test]
+fn the_shield_uses_the_estimate_projected_onto_the_disturbance_bound() {
+    // A robot held in place (by a contact, say) while commanded to move: the observer reads
+    // the missing motion as a disturbance, which grows past the bound omega0 the true one
+    // stays within. The shield's rows use the estimate projected onto that ball; the paper's
+    // filter, and the shield with `clamp_estimate = false`, the estimate as it is.
+    let omega0 = 0.3;
+    let q = start();
+    let ball = Obstacle::sphere(
+        Point3::new(0.6, 0.2, 0.4),
+        0.1,
+        Vector3::new(-0.2, 0.0, 0.0),
+    )
+    .expect("sphere");
+    let u_nom = VectorN::from_column_slice(&[0.8, -0.6, 0.0, 0.4, 0.0, 0.0, 0.0, 0.0]);
+    for (feasibility, clamp, projected) in [
+        (Feasibility::Backup, true, true),
+        (Feasibility::Backup, false, false),
+        (Feasibility::None, true, false),
+    ] {
+        let params = FilterParams {
+            omega0,
+            feasibility,
+            clamp_estimate: clamp,
+            ..FilterParams::default()
+        };
+        let mut f = new_filter(params, bounds());
+        for _ in 0..40 {
+            f.step(&q, &VectorN::zeros(), &u_nom, &[ball], DT)
+                .expect("step");
+        }
+        let d_hat = *f.disturbance_estimate();
+        assert!(d_hat.norm() > 2.0 * omega0, "estimate {}", d_hat.norm());
+        // The rows of one more step, built from the estimate after its update.
+        f.step(&q, &VectorN::zeros(), &u_nom, &[ball], DT)
+            .expect("step");
+        let d_hat = *f.disturbance_estimate();
+        let clamped = d_hat * (omega0 / d_hat.norm());
+        let used = if projected { clamped } else { d_hat };
+        let other = if projected { d_hat } else { clamped };
+        assert!(!f.constraints().is_empty());
+        assert_rows_match_with(&f, &q, &VectorN::zeros(), &[ball], &used);
+        // ... and not the other estimate's rows (the test tells the two apart).
+        let rows = reference_rows(&f, &q, &VectorN::zeros(), &[ball], &other).rows;
+        assert!(
+            f.constraints()
+                .iter()
+                .zip(&rows)
+                .any(|(row, (_, b))| !close(row.b, *b, 1e-6)),
+            "{feasibility:?}, clamp {clamp}: the rows do not depend on the projection"
+        );
+    }
 }
 
 // ---------------------------------------------------------------------------------------------
