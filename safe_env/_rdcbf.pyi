@@ -106,6 +106,7 @@ class FilterParams:
     backup_graded: bool
     backup_structures_first: bool
     backup_dogleg: bool
+    backup_graded_dogleg: bool
     clamp_estimate: bool
     def __new__(cls, **kwargs: Any) -> FilterParams: ...
     @staticmethod

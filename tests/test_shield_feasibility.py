@@ -254,7 +254,7 @@ def test_unverified_steps_are_the_steps_no_escape_was_verified_for():
     """The benchmark's ``unverified_steps`` counts the steps whose ``info["shield_backup"]``
     says the gatekeeper found no verified escape (``gen-hard-mixed-3474``, held out, has some:
     README, "Held-out seeds"), and ``dogleg_steps`` those it answered with a two-leg escape."""
-    assert set(UNVERIFIED_BACKUPS) == {"qp_unverified", "escape_unverified"}
+    assert set(UNVERIFIED_BACKUPS) == {"qp_unverified", "escape_unverified", "dogleg_unverified"}
     task = sb.EpisodeTask(0, "hard", 3474, sb.parse_variant("rdcbf"))
     record, steps = sb.run_scenario(task, sb.scenario_of(task), keep_steps=True)
     expected = sum(s["backup"] in UNVERIFIED_BACKUPS for s in steps)

@@ -291,9 +291,9 @@ COLUMN_NOTES = """\
 * **h_min**: smallest value of the shield's barrier function (`info["h_min"]`, m²; `inf`: no
   obstacle ever came within the filter's activation distance); **episodes w/ unverified
   steps**: episodes with a step whose command no escape was verified for
-  (`info["shield_backup"]` `qp_unverified` or `escape_unverified`: the gatekeeper's guarantee
-  did not cover it; every collision of the default shield follows such steps, so this count is
-  the leading sign of a trap); **interv.
+  (`info["shield_backup"]` `qp_unverified`, `escape_unverified` or `dogleg_unverified`: the
+  gatekeeper's guarantee did not cover it; every collision of the default shield follows such
+  steps, so this count is the leading sign of a trap); **interv.
   rate**: share of steps the shield changed the command; **fallback/relaxed/braking**: steps the
   QP was solved by the fallback solver, with slack, or replaced by the braking command.
 * **filter p50/p99**: wall-clock time of the shield's filter per step (the shield's own

@@ -937,10 +937,10 @@ NOTES = """\
   infeasible (`info["shield_qp_infeasible"]` when the shield reports it, else status
   `relaxed` or `braking`) / where the backup answered (status `backup`).
 * **unverified steps (episodes)**: share of the shielded steps whose command no escape was
-  verified for (`info["shield_backup"]` `qp_unverified` or `escape_unverified`: the
-  gatekeeper found no verified way out, so its guarantee did not cover the step), and in
-  parentheses the episodes with at least one such step. `-`: not recorded (a merged run from
-  before the column existed).
+  verified for (`info["shield_backup"]` `qp_unverified`, `escape_unverified` or
+  `dogleg_unverified`: the gatekeeper found no verified way out, so its guarantee did not
+  cover the step), and in parentheses the episodes with at least one such step. `-`: not
+  recorded (a merged run from before the column existed).
 * **min dist**: true robot-obstacle distance (m, capped at the env's `distance_max`), smallest
   over all episodes and the median of the episodes' minima; **h_min**: the shield's smallest
   barrier value, the same way (`inf`: no obstacle ever activated a constraint).

@@ -94,17 +94,22 @@ pub enum BackupUse {
     /// No escape verifies: the QP was solved again with the escape that stays clear longest as
     /// its nominal (its least violation when infeasible).
     EscapeUnverified,
+    /// No escape verifies under the full bounds, and the first straight or two-leg escape
+    /// verified under a share of them ([`FilterParams::backup_graded`]) is a dogleg: its first
+    /// leg was applied as it is.
+    DoglegUnverified,
 }
 
 impl BackupUse {
     /// Every kind, in the order of the declaration.
-    pub const ALL: [BackupUse; 6] = [
+    pub const ALL: [BackupUse; 7] = [
         BackupUse::NotChecked,
         BackupUse::QpVerified,
         BackupUse::QpUnverified,
         BackupUse::Escape,
         BackupUse::Dogleg,
         BackupUse::EscapeUnverified,
+        BackupUse::DoglegUnverified,
     ];
 
     /// The lower-case name (`"not_checked"`, `"qp_verified"`, ...).
@@ -116,6 +121,7 @@ impl BackupUse {
             BackupUse::Escape => "escape",
             BackupUse::Dogleg => "dogleg",
             BackupUse::EscapeUnverified => "escape_unverified",
+            BackupUse::DoglegUnverified => "dogleg_unverified",
         }
     }
 
@@ -123,7 +129,10 @@ impl BackupUse {
     pub fn escaped(self) -> bool {
         matches!(
             self,
-            BackupUse::Escape | BackupUse::Dogleg | BackupUse::EscapeUnverified
+            BackupUse::Escape
+                | BackupUse::Dogleg
+                | BackupUse::EscapeUnverified
+                | BackupUse::DoglegUnverified
         )
     }
 }
@@ -588,11 +597,24 @@ impl Filter {
                 // bounds come first: the full bounds' survival is the worst case of every
                 // obstacle at once, and an escape that holds if each errs by half as much is a
                 // better bet than one that survives a little longer in that worst case.
+                let doglegs =
+                    (p.backup_dogleg && p.backup_graded_dogleg).then_some((last_dogleg, dt));
                 let graded = if p.backup_graded {
-                    graded_escape(&now, candidates, &mut b.eps_v_graded)
+                    graded_escape(&now, candidates, doglegs, &mut b.eps_v_graded)
                 } else {
                     None
                 };
+                if let Some((path, survival, _)) = graded {
+                    if path.switch.is_finite() {
+                        // A dogleg verified under a share of the bounds: its first leg as it
+                        // is (a second solve would bend it off the path it was checked on),
+                        // and the next step tries the same path one period on first.
+                        b.committed = Some(path.first);
+                        b.dogleg = Some(path);
+                        return Ok((command(&path.first), BackupUse::DoglegUnverified, survival));
+                    }
+                }
+                let graded = graded.map(|(path, s, c)| (path.first, s, c));
                 let best = match graded {
                     Some(pick) => pick,
                     None => longest_surviving(&now, candidates, skip, p.backup_hysteresis),
@@ -1207,14 +1229,17 @@ const GRADED_SHARES: [Real; 3] = [0.5, 0.25, 0.125];
 
 /// The escape of `candidates` verified under the largest of [`GRADED_SHARES`] of `now`'s
 /// uncertainty ([`CheckSetup::with_uncertainty_share`]), the longest-surviving of those under
-/// the full bounds (then the largest clearance): `(v, survival, clearance)` under the full
-/// bounds. `None` when none verifies even under the smallest share. `scratch` holds the scaled
-/// `eps_v`.
+/// the full bounds (then the largest clearance): `(path, survival, clearance)` under the full
+/// bounds. At a share where no straight escape verifies, with `doglegs` (the last step's
+/// dogleg and the step's `dt`), the dogleg search's first path verified under that share
+/// ([`dogleg_escape`]). `None` when nothing verifies even under the smallest share. `scratch`
+/// holds the scaled `eps_v`.
 fn graded_escape(
     now: &CheckSetup<'_>,
     candidates: &[Vector3],
+    doglegs: Option<(Option<BasePath>, Real)>,
     scratch: &mut Vec<Real>,
-) -> Option<(Vector3, Real, Real)> {
+) -> Option<(BasePath, Real, Real)> {
     for share in GRADED_SHARES {
         let shrunk = now.with_uncertainty_share(share, scratch);
         let mut best: Option<(Vector3, Real, Real)> = None;
@@ -1227,8 +1252,15 @@ fn graded_escape(
                 best = Some((*v, verdict.survival, verdict.clearance));
             }
         }
-        if best.is_some() {
-            return best;
+        if let Some((v, s, c)) = best {
+            return Some((BasePath::straight(v), s, c));
+        }
+        // No straight escape at this share: a dogleg verified under it, searched as from now.
+        if let Some((last, dt)) = doglegs {
+            if let Some(path) = dogleg_escape(&shrunk, candidates, last, dt) {
+                let verdict = now.check_path(&path, Real::NEG_INFINITY);
+                return Some((path, verdict.survival, verdict.clearance));
+            }
         }
     }
     None
@@ -1674,7 +1706,10 @@ mod tests {
             .filter(|u| u.escaped())
             .map(|u| u.name())
             .collect();
-        assert_eq!(escaped, ["escape", "dogleg", "escape_unverified"]);
+        assert_eq!(
+            escaped,
+            ["escape", "dogleg", "escape_unverified", "dogleg_unverified"]
+        );
     }
 
     #[test]

@@ -273,6 +273,11 @@ pub struct FilterParams {
     /// doglegs: drive (or stand) at one escape velocity for a whole number of control periods,
     /// then at another (`true`, the default), before it falls back to an unverified escape.
     pub backup_dogleg: bool,
+    /// With `backup_dogleg` and `backup_graded`: whether the graded search, at a share of the
+    /// bounds under which no straight escape verifies, also looks for a dogleg verified under
+    /// that share and applies its first leg as it is (`true`, the default since 2026-12-18,
+    /// `dogleg_unverified`), before it moves on to the next share.
+    pub backup_graded_dogleg: bool,
     /// Whether the feasibility-preserving shield projects the observer's estimate `d_hat`
     /// onto the ball `|d| <= omega0` the disturbance is known to stay in before using it, in
     /// its rows and its backup (`true`, the default). The projection onto a convex set that
@@ -324,6 +329,7 @@ impl Default for FilterParams {
             backup_graded: true,
             backup_structures_first: false,
             backup_dogleg: true,
+            backup_graded_dogleg: true,
             clamp_estimate: true,
         }
     }
@@ -479,7 +485,7 @@ pub enum ParamValue<'a> {
     Real(Real),
     /// A switch (`self_collision`, `floor`, `joint_limits`, `eps_v_along`,
     /// `backup_direct`, `backup_direct_movers`, `backup_graded`,
-    /// `backup_structures_first`, `backup_dogleg`, `clamp_estimate`).
+    /// `backup_structures_first`, `backup_dogleg`, `backup_graded_dogleg`, `clamp_estimate`).
     Bool(bool),
     /// A mode by name (`variant`, `feasibility`).
     Name(&'a str),
@@ -529,6 +535,7 @@ macro_rules! bool_fields {
             backup_graded,
             backup_structures_first,
             backup_dogleg,
+            backup_graded_dogleg,
             clamp_estimate
         )
     };

@@ -173,6 +173,7 @@ fn valid_params() -> impl Strategy<Value = FilterParams> {
             any::<bool>(),
             any::<bool>(),
             any::<bool>(),
+            any::<bool>(),
         ),
         prop::sample::select(Feasibility::ALL.to_vec()),
     )
@@ -205,6 +206,7 @@ fn valid_params() -> impl Strategy<Value = FilterParams> {
                     backup_structures_first: flags.7,
                     backup_dogleg: flags.8,
                     clamp_estimate: flags.9,
+                    backup_graded_dogleg: flags.10,
                     // alpha, mu and beta chosen to satisfy the theorem for these gammas.
                     alpha: 50.0,
                     mu: 40.0,
@@ -229,6 +231,7 @@ fn any_params() -> impl Strategy<Value = FilterParams> {
         prop::sample::select(Variant::ALL.to_vec()),
         prop::collection::vec(value(), 26),
         (
+            any::<bool>(),
             any::<bool>(),
             any::<bool>(),
             any::<bool>(),
@@ -281,6 +284,7 @@ fn any_params() -> impl Strategy<Value = FilterParams> {
             backup_structures_first: flags.7,
             backup_dogleg: flags.8,
             clamp_estimate: flags.9,
+            backup_graded_dogleg: flags.10,
         })
 }
 

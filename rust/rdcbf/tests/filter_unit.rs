@@ -1103,6 +1103,64 @@ fn backup_structures_first_ranks_a_structures_penetration_before_a_movers() {
 }
 
 #[test]
+fn the_graded_search_takes_a_dogleg_at_a_share_where_no_straight_escape_verifies() {
+    // Drawn traps where nothing verifies under the full bounds. The graded search goes through
+    // the shares 1/2, 1/4, 1/8 of every obstacle's uncertainty; at each one it takes the
+    // straight escape verified under it if there is one, else a dogleg verified under it. A
+    // dogleg's first leg is applied as it is (`dogleg_unverified`), and the filter without
+    // doglegs never answers so.
+    let (q, qdot) = (start(), VectorN::zeros());
+    let u_nom = ahead();
+    let off = FilterParams {
+        backup_graded_dogleg: false,
+        ..FilterParams::default()
+    };
+    let mut rng = Rng::new(7);
+    let (mut graded, mut straight_at_half) = (0, 0);
+    for _ in 0..400 {
+        let obs = drawn_trap(&mut rng);
+        let mut f = new_filter(FilterParams::default(), bounds());
+        let verdicts = f.explain_escapes(&q, &u_nom, &obs, DT).expect("explain");
+        let (u, r) = f.step(&q, &qdot, &u_nom, &obs, DT).expect("step");
+        let mut g = new_filter(off, bounds());
+        let (_, r_off) = g.step(&q, &qdot, &u_nom, &obs, DT).expect("step");
+        assert_ne!(r_off.backup, BackupUse::DoglegUnverified);
+        let best_share = verdicts
+            .iter()
+            .filter_map(|e| e.graded_share)
+            .fold(0.0, Real::max);
+        if best_share >= 0.5 && !verdicts.iter().any(|e| e.verdict.verified) {
+            // A straight escape verifies under half the bounds: it comes before any dogleg.
+            straight_at_half += 1;
+            assert_ne!(r.backup, BackupUse::DoglegUnverified, "{r:?}");
+        }
+        if r.backup != BackupUse::DoglegUnverified {
+            continue;
+        }
+        graded += 1;
+        assert!(
+            best_share < 0.5,
+            "a dogleg where a straight escape verifies at 1/2"
+        );
+        assert!(verdicts
+            .iter()
+            .all(|e| !e.verdict.verified && e.stop.is_none()));
+        let path = f.dogleg().expect("the dogleg applied");
+        assert!(path.switch.is_finite() && (path.then - path.first).norm() > 1e-9);
+        assert!(
+            (applied_base(&f, &u) - path.first).norm() < 1e-12,
+            "{u:?} {path:?}"
+        );
+        assert!(r.backup.escaped() && r_off.backup != BackupUse::Dogleg);
+    }
+    println!("{graded} graded doglegs, {straight_at_half} straight escapes at half the bounds");
+    assert!(
+        graded > 3 && straight_at_half > 3,
+        "{graded} {straight_at_half}"
+    );
+}
+
+#[test]
 fn backup_dogleg_turns_or_waits_where_no_straight_escape_verifies() {
     // Drawn traps (posts closing in, a sphere from the side). Where no straight or braking
     // escape verifies, the dogleg search may find a path that drives (or stands) at one escape
@@ -1128,6 +1186,12 @@ fn backup_dogleg_turns_or_waits_where_no_straight_escape_verifies() {
         let straight = verdicts
             .iter()
             .any(|e| e.verdict.verified || e.stop.is_some());
+        if r.backup == BackupUse::DoglegUnverified {
+            // A dogleg verified under a share of the bounds only (the graded search's; the
+            // next test): nothing straight verifies here either.
+            assert!(!straight && f.dogleg().is_some());
+            continue;
+        }
         let Some(path) = f.dogleg() else {
             assert_eq!((u, r), (u_off, r_off));
             none += usize::from(!straight && r.backup != BackupUse::QpVerified);
