@@ -810,9 +810,12 @@ fn backup_direct_movers_skips_the_structures_rows_only() {
     let mut u_nom = VectorN::zeros();
     u_nom[0] = 0.5;
     let step = |direct: bool, movers: bool, obs: &[Obstacle]| {
+        // Without the graded search's doglegs, which answer before the direct escape in some
+        // of these traps (their own test is below).
         let p = FilterParams {
             backup_direct: direct,
             backup_direct_movers: movers,
+            backup_graded_dogleg: false,
             ..FilterParams::default()
         };
         let mut f = new_filter(p, bounds());
