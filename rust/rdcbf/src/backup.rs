@@ -792,7 +792,7 @@ pub(crate) mod tests {
     use super::*;
 
     /// A seeded stream of uniform numbers in [0, 1) (xorshift64), for the random scenes.
-    fn uniform(seed: u64) -> impl FnMut() -> Real {
+    pub(crate) fn uniform(seed: u64) -> impl FnMut() -> Real {
         let mut state = seed;
         move || {
             state ^= state << 13;

@@ -1530,13 +1530,8 @@ mod tests {
             omega0: 0.5,
             ..FilterParams::default()
         };
-        let mut state = 0x2545_f491_4f6c_dd1d_u64;
-        let mut uniform = move || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            (state >> 11) as Real / (1u64 << 53) as Real * 2.0 - 1.0
-        };
+        let mut unit = crate::backup::tests::uniform(0x2545_f491_4f6c_dd1d);
+        let mut uniform = move || 2.0 * unit() - 1.0;
         for k in 0..2000 {
             let estimate = VectorN::from_fn(|_, _| uniform()) * (0.1 + 0.002 * k as Real);
             let used = clamped_estimate(&p, &estimate);

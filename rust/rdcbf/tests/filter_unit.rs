@@ -9,7 +9,7 @@ mod filter_support;
 use filter_support::{
     closing_row, drawn_trap, record, record_wide, scenario_a, scenario_b, start, Recording, Rng, DT,
 };
-use rdcbf::filter::{BackupUse, Filter, Limits};
+use rdcbf::filter::{BackupUse, EscapeVerdict, Filter, Limits, Report};
 use rdcbf::geometry::{
     closest_points_point_segment, closest_points_segment_cuboid, closest_points_segment_rectangle,
     closest_points_segment_segment,
@@ -1105,6 +1105,34 @@ fn backup_structures_first_ranks_a_structures_penetration_before_a_movers() {
     assert!(ranked > 20 && differ > 0, "{ranked} {qp} {differ}");
 }
 
+/// One step from rest (`start()`, the nominal `ahead()`) into the trap `obs`, with the default
+/// parameters and with `off`.
+struct TrapStep {
+    /// The default filter after its step (its `dogleg()`, a next step).
+    f: Filter,
+    /// The escapes its search from now checked, before the step.
+    verdicts: Vec<EscapeVerdict>,
+    /// The default filter's answer.
+    on: (VectorN, Report),
+    /// The answer with `off`.
+    off: (VectorN, Report),
+}
+
+fn trap_step(obs: &[Obstacle], off: FilterParams) -> TrapStep {
+    let (q, qdot, u_nom) = (start(), VectorN::zeros(), ahead());
+    let mut f = new_filter(FilterParams::default(), bounds());
+    let verdicts = f.explain_escapes(&q, &u_nom, obs, DT).expect("explain");
+    let on = f.step(&q, &qdot, &u_nom, obs, DT).expect("step");
+    let mut g = new_filter(off, bounds());
+    let off = g.step(&q, &qdot, &u_nom, obs, DT).expect("step");
+    TrapStep {
+        f,
+        verdicts,
+        on,
+        off,
+    }
+}
+
 #[test]
 fn the_graded_search_takes_a_dogleg_at_a_share_where_no_straight_escape_verifies() {
     // Drawn traps where nothing verifies under the full bounds. The graded search goes through
@@ -1112,8 +1140,6 @@ fn the_graded_search_takes_a_dogleg_at_a_share_where_no_straight_escape_verifies
     // straight escape verified under it if there is one, else a dogleg verified under it. A
     // dogleg's first leg is applied as it is (`dogleg_unverified`), and the filter without
     // doglegs never answers so.
-    let (q, qdot) = (start(), VectorN::zeros());
-    let u_nom = ahead();
     let off = FilterParams {
         backup_graded_dogleg: false,
         ..FilterParams::default()
@@ -1122,11 +1148,12 @@ fn the_graded_search_takes_a_dogleg_at_a_share_where_no_straight_escape_verifies
     let (mut graded, mut straight_at_half) = (0, 0);
     for _ in 0..400 {
         let obs = drawn_trap(&mut rng);
-        let mut f = new_filter(FilterParams::default(), bounds());
-        let verdicts = f.explain_escapes(&q, &u_nom, &obs, DT).expect("explain");
-        let (u, r) = f.step(&q, &qdot, &u_nom, &obs, DT).expect("step");
-        let mut g = new_filter(off, bounds());
-        let (_, r_off) = g.step(&q, &qdot, &u_nom, &obs, DT).expect("step");
+        let TrapStep {
+            f,
+            verdicts,
+            on: (u, r),
+            off: (_, r_off),
+        } = trap_step(&obs, off);
         assert_ne!(r_off.backup, BackupUse::DoglegUnverified);
         let best_share = verdicts
             .iter()
@@ -1171,8 +1198,7 @@ fn backup_dogleg_turns_or_waits_where_no_straight_escape_verifies() {
     // its first leg as it is, a verified escape, where the filter without doglegs falls back to
     // an unverified one. Everywhere else the switch changes nothing. One step later, with the
     // obstacles moved on as measured, most answers are still verified.
-    let (q, qdot) = (start(), VectorN::zeros());
-    let u_nom = ahead();
+    let (q, u_nom) = (start(), ahead());
     let off = FilterParams {
         backup_dogleg: false,
         ..FilterParams::default()
@@ -1181,11 +1207,12 @@ fn backup_dogleg_turns_or_waits_where_no_straight_escape_verifies() {
     let (mut turned, mut waited, mut kept, mut none) = (0, 0, 0, 0);
     for _ in 0..300 {
         let obs = drawn_trap(&mut rng);
-        let mut f = new_filter(FilterParams::default(), bounds());
-        let verdicts = f.explain_escapes(&q, &u_nom, &obs, DT).expect("explain");
-        let (u, r) = f.step(&q, &qdot, &u_nom, &obs, DT).expect("step");
-        let mut g = new_filter(off, bounds());
-        let (u_off, r_off) = g.step(&q, &qdot, &u_nom, &obs, DT).expect("step");
+        let TrapStep {
+            mut f,
+            verdicts,
+            on: (u, r),
+            off: (u_off, r_off),
+        } = trap_step(&obs, off);
         let straight = verdicts
             .iter()
             .any(|e| e.verdict.verified || e.stop.is_some());
