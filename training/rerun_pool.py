@@ -77,6 +77,11 @@ def load_baseline(specs: Sequence[str]) -> dict[tuple[str, int], dict[str, Any]]
 TOUCHED_FIELDS: tuple[str, ...] = ("unverified_steps", "dogleg_steps")
 
 
+def _check_touched(touched: str) -> None:
+    if touched not in TOUCHED_FIELDS:
+        raise ValueError(f"touched must be one of {TOUCHED_FIELDS}, got {touched!r}")
+
+
 def _touched(record: Mapping[str, Any], touched: str) -> bool:
     """Whether the baseline's ``record`` has a step of the kind ``touched`` counts."""
     value = record.get(touched)
@@ -95,8 +100,7 @@ def unverified_seeds(
 ) -> list[int]:
     """The seeds of ``tier`` whose baseline episode had a step ``touched`` counts (by default
     unverified steps), in order."""
-    if touched not in TOUCHED_FIELDS:
-        raise ValueError(f"touched must be one of {TOUCHED_FIELDS}, got {touched!r}")
+    _check_touched(touched)
     return sorted(s for (t, s), r in baseline.items() if t == tier and _touched(r, touched))
 
 
@@ -111,8 +115,7 @@ def compare(
     ``touched`` counts: by default an unverified one) the rerun lacks, and the reruns of
     untouched scenes that differ from the baseline in a field of :data:`SAME_FIELDS` both
     records have (for a change confined to the touched steps, none)."""
-    if touched not in TOUCHED_FIELDS:
-        raise ValueError(f"touched must be one of {TOUCHED_FIELDS}, got {touched!r}")
+    _check_touched(touched)
     rows = []
     for tier, variant in dict.fromkeys((str(r["tier"]), str(r["variant"])) for r in rerun):
         mine = {int(r["seed"]): r for r in rerun if r["tier"] == tier and r["variant"] == variant}
