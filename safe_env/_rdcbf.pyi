@@ -105,6 +105,7 @@ class FilterParams:
     backup_direct_movers: bool
     backup_graded: bool
     backup_structures_first: bool
+    backup_arm_dodge: bool
     backup_dogleg: bool
     backup_graded_dogleg: bool
     clamp_estimate: bool

@@ -611,7 +611,14 @@ impl Filter {
                         // and the next step tries the same path one period on first.
                         b.committed = Some(path.first);
                         b.dogleg = Some(path);
-                        return Ok((command(&path.first), BackupUse::DoglegUnverified, survival));
+                        let u = arm_dodge(
+                            p.backup_arm_dodge,
+                            &mut self.solver,
+                            &self.constraints,
+                            &self.limits,
+                            command(&path.first),
+                        )?;
+                        return Ok((u, BackupUse::DoglegUnverified, survival));
                     }
                 }
                 let graded = graded.map(|(path, s, c)| (path.first, s, c));
@@ -664,7 +671,14 @@ impl Filter {
                 || keeps_mover_rows(&self.constraints, obstacles, &now, &escape))
         {
             b.committed = Some(v);
-            return Ok((escape, BackupUse::EscapeUnverified, survival));
+            let u = arm_dodge(
+                p.backup_arm_dodge,
+                &mut self.solver,
+                &self.constraints,
+                &self.limits,
+                escape,
+            )?;
+            return Ok((u, BackupUse::EscapeUnverified, survival));
         }
         let (lo, hi) = (self.limits.velocity_lo, self.limits.velocity_hi);
         let res = self.solver.solve(&escape, &self.constraints, &lo, &hi)?;
@@ -677,7 +691,14 @@ impl Filter {
             let moved = Vector3::new(u[0] + d_hat[0], u[1] + d_hat[1], 0.0);
             if depth < penetration_rank(&now, &moved, p.backup_structures_first) {
                 b.committed = Some(w);
-                return Ok((command(&w), BackupUse::EscapeUnverified, 0.0));
+                let u = arm_dodge(
+                    p.backup_arm_dodge,
+                    &mut self.solver,
+                    &self.constraints,
+                    &self.limits,
+                    command(&w),
+                )?;
+                return Ok((u, BackupUse::EscapeUnverified, 0.0));
             }
         }
         b.committed = Some(v);
@@ -1277,6 +1298,31 @@ fn qp_settings(params: &FilterParams) -> QpSettings {
         },
         ..QpSettings::default()
     }
+}
+
+/// With `on`, the unverified `escape` with its base velocity pinned and the arm's joints
+/// chosen by the QP's rows (its least violation when infeasible); else `escape` as it is.
+fn arm_dodge(
+    on: bool,
+    solver: &mut QpSolver,
+    constraints: &Constraints,
+    limits: &Limits,
+    escape: VectorN,
+) -> Result<VectorN> {
+    if !on {
+        return Ok(escape);
+    }
+    let (mut lo, mut hi) = (limits.velocity_lo, limits.velocity_hi);
+    for k in 0..2 {
+        lo[k] = escape[k];
+        hi[k] = escape[k];
+    }
+    let res = solver.solve(&escape, constraints, &lo, &hi)?;
+    Ok(if res.outcome == QpOutcome::Braking {
+        escape
+    } else {
+        res.u
+    })
 }
 
 /// Times at which [`CheckSetup::penetration`] measures an escape that fails at once (every

@@ -269,6 +269,13 @@ pub struct FilterParams {
     /// the structures and the workspace first (known exactly), then the least of the moving
     /// obstacles (a predicted worst case); `false` (the default) the least of both at once.
     pub backup_structures_first: bool,
+    /// Whether an unverified escape applied as it is (the direct escape, the least-penetration
+    /// one, a dogleg verified under a share) leaves the arm to the QP: `true` (the default since
+    /// 2026-12-18) pins the base's velocity to the escape's and solves the QP's rows for the
+    /// arm's joints (their least violation when infeasible), so that the arm can keep the rows
+    /// of a plate or mover closing on it; `false` holds the arm, as the escape's check assumes.
+    /// Verified escapes always hold the arm.
+    pub backup_arm_dodge: bool,
     /// Whether, when no straight or braking escape from now verifies, the filter also tries
     /// doglegs: drive (or stand) at one escape velocity for a whole number of control periods,
     /// then at another (`true`, the default), before it falls back to an unverified escape.
@@ -328,6 +335,7 @@ impl Default for FilterParams {
             backup_hysteresis: 0.0,
             backup_graded: true,
             backup_structures_first: false,
+            backup_arm_dodge: true,
             backup_dogleg: true,
             backup_graded_dogleg: true,
             clamp_estimate: true,
@@ -485,7 +493,8 @@ pub enum ParamValue<'a> {
     Real(Real),
     /// A switch (`self_collision`, `floor`, `joint_limits`, `eps_v_along`,
     /// `backup_direct`, `backup_direct_movers`, `backup_graded`,
-    /// `backup_structures_first`, `backup_dogleg`, `backup_graded_dogleg`, `clamp_estimate`).
+    /// `backup_structures_first`, `backup_arm_dodge`, `backup_dogleg`, `backup_graded_dogleg`,
+    /// `clamp_estimate`).
     Bool(bool),
     /// A mode by name (`variant`, `feasibility`).
     Name(&'a str),
@@ -534,6 +543,7 @@ macro_rules! bool_fields {
             backup_direct_movers,
             backup_graded,
             backup_structures_first,
+            backup_arm_dodge,
             backup_dogleg,
             backup_graded_dogleg,
             clamp_estimate

@@ -174,6 +174,7 @@ fn valid_params() -> impl Strategy<Value = FilterParams> {
             any::<bool>(),
             any::<bool>(),
             any::<bool>(),
+            any::<bool>(),
         ),
         prop::sample::select(Feasibility::ALL.to_vec()),
     )
@@ -207,6 +208,7 @@ fn valid_params() -> impl Strategy<Value = FilterParams> {
                     backup_dogleg: flags.8,
                     clamp_estimate: flags.9,
                     backup_graded_dogleg: flags.10,
+                    backup_arm_dodge: flags.11,
                     // alpha, mu and beta chosen to satisfy the theorem for these gammas.
                     alpha: 50.0,
                     mu: 40.0,
@@ -231,6 +233,7 @@ fn any_params() -> impl Strategy<Value = FilterParams> {
         prop::sample::select(Variant::ALL.to_vec()),
         prop::collection::vec(value(), 26),
         (
+            any::<bool>(),
             any::<bool>(),
             any::<bool>(),
             any::<bool>(),
@@ -285,6 +288,7 @@ fn any_params() -> impl Strategy<Value = FilterParams> {
             backup_dogleg: flags.8,
             clamp_estimate: flags.9,
             backup_graded_dogleg: flags.10,
+            backup_arm_dodge: flags.11,
         })
 }
 

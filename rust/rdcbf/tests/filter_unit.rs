@@ -703,8 +703,10 @@ fn backup_direct_applies_an_unverified_escape_clear_of_structures_as_it_is() {
     let mut u_nom = VectorN::zeros();
     u_nom[0] = 0.5;
     let step = |direct: bool, obs: &[Obstacle]| {
+        // The arm held, as the check assumes (`backup_arm_dodge` has its own test below).
         let p = FilterParams {
             backup_direct: direct,
+            backup_arm_dodge: false,
             ..FilterParams::default()
         };
         let mut f = new_filter(p, bounds());
@@ -1262,4 +1264,85 @@ fn backup_dogleg_turns_or_waits_where_no_straight_escape_verifies() {
         doglegs > 3 && 2 * kept > doglegs && none > 5,
         "{turned} {waited} {kept} {none}"
     );
+}
+
+#[test]
+fn backup_arm_dodge_pins_the_escapes_base_and_lets_the_arm_keep_its_rows() {
+    // Drawn traps with a sphere closing on the arm at its height. Where the filter without the
+    // option applies an unverified escape as it is (the arm held: no disturbance estimate yet),
+    // the option applies the same base velocity, to the bit, and the arm's joints chosen by
+    // the QP: never a larger violation of the obstacle rows (rebuilt here independently of the
+    // filter, in units of `u`) than the held arm's, the held escape itself when it keeps every row, and in some
+    // traps a strictly smaller one.
+    let (q, qdot) = (start(), VectorN::zeros());
+    let u_nom = ahead();
+    let step = |dodge: bool, obs: &[Obstacle]| {
+        let p = FilterParams {
+            backup_arm_dodge: dodge,
+            ..FilterParams::default()
+        };
+        let mut f = new_filter(p, bounds());
+        f.step(&q, &qdot, &u_nom, obs, DT).expect("step")
+    };
+    let reference = new_filter(FilterParams::default(), bounds());
+    let model = reference.model();
+    let mut fk = FkState::new(model);
+    model.forward(&q, &mut fk).expect("fk");
+    let last = model.n_capsules() - 1;
+    let (e0, e1) = model.capsule_endpoints(&fk, last).expect("capsule");
+    let hand = nalgebra::center(&e0, &e1);
+    // The largest violation in units of `u`, as the least-violation QP measures it.
+    let worst = |rows: &[(VectorN, Real)], u: &VectorN| {
+        rows.iter()
+            .map(|(a, b)| (b - a.dot(u)) / a.norm())
+            .fold(0.0, Real::max)
+    };
+    let mut rng = Rng::new(23);
+    let (mut applied, mut held_clear, mut dodged) = (0, 0, 0);
+    for _ in 0..400 {
+        let mut obs = drawn_trap(&mut rng);
+        let angle = rng.uniform(-3.1, 3.1);
+        let distance = rng.uniform(0.3, 0.5);
+        let offset = Vector3::new(angle.cos(), angle.sin(), 0.0) * distance;
+        let speed = rng.uniform(0.3, 0.9);
+        obs.push(
+            Obstacle::sphere(
+                hand + offset,
+                rng.uniform(0.05, 0.12),
+                -offset * (speed / distance),
+            )
+            .expect("sphere"),
+        );
+        let (u_off, r_off) = step(false, &obs);
+        let (u_on, r_on) = step(true, &obs);
+        let unverified = matches!(
+            r_off.backup,
+            BackupUse::EscapeUnverified | BackupUse::DoglegUnverified
+        );
+        let held = u_off.rows(2, NDOF - 2).iter().all(|&x| x == 0.0);
+        if !(unverified && held) {
+            // Nothing applied as it is: the option changes nothing.
+            assert_eq!((u_on, r_on), (u_off, r_off));
+            continue;
+        }
+        assert_eq!(r_on.backup, r_off.backup);
+        assert_eq!(
+            (u_on[0], u_on[1]),
+            (u_off[0], u_off[1]),
+            "{u_on:?} {u_off:?}"
+        );
+        let rows = reference_rows(&reference, &q, &qdot, &obs, &VectorN::zeros());
+        let obstacle_rows = &rows.rows[..rows.n_obstacle_rows];
+        let (before, after) = (worst(obstacle_rows, &u_off), worst(obstacle_rows, &u_on));
+        assert!(after <= before + 1e-7, "{after} > {before}: {u_on:?}");
+        applied += 1;
+        if worst(&rows.rows, &u_off) <= 1e-9 {
+            assert!((u_on - u_off).norm() < 1e-9, "{u_on:?} {u_off:?}");
+            held_clear += 1;
+        } else if after < before - 1e-3 {
+            dodged += 1;
+        }
+    }
+    println!("{applied} applied as they are: {held_clear} with every row kept, {dodged} dodged");
+    assert!(applied > 0 && dodged > 0, "{applied} {held_clear} {dodged}");
 }
