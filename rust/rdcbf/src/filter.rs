@@ -611,13 +611,7 @@ impl Filter {
                         // and the next step tries the same path one period on first.
                         b.committed = Some(path.first);
                         b.dogleg = Some(path);
-                        let u = arm_dodge(
-                            p.backup_arm_dodge,
-                            &mut self.solver,
-                            &self.constraints,
-                            &self.limits,
-                            command(&path.first),
-                        )?;
+                        let u = self.arm_dodge(command(&path.first))?;
                         return Ok((u, BackupUse::DoglegUnverified, survival));
                     }
                 }
@@ -671,13 +665,7 @@ impl Filter {
                 || keeps_mover_rows(&self.constraints, obstacles, &now, &escape))
         {
             b.committed = Some(v);
-            let u = arm_dodge(
-                p.backup_arm_dodge,
-                &mut self.solver,
-                &self.constraints,
-                &self.limits,
-                escape,
-            )?;
+            let u = self.arm_dodge(escape)?;
             return Ok((u, BackupUse::EscapeUnverified, survival));
         }
         let (lo, hi) = (self.limits.velocity_lo, self.limits.velocity_hi);
@@ -691,18 +679,32 @@ impl Filter {
             let moved = Vector3::new(u[0] + d_hat[0], u[1] + d_hat[1], 0.0);
             if depth < penetration_rank(&now, &moved, p.backup_structures_first) {
                 b.committed = Some(w);
-                let u = arm_dodge(
-                    p.backup_arm_dodge,
-                    &mut self.solver,
-                    &self.constraints,
-                    &self.limits,
-                    command(&w),
-                )?;
+                let u = self.arm_dodge(command(&w))?;
                 return Ok((u, BackupUse::EscapeUnverified, 0.0));
             }
         }
         b.committed = Some(v);
         Ok((u, BackupUse::EscapeUnverified, survival))
+    }
+
+    /// With `backup_arm_dodge`, the unverified `escape` with its base velocity pinned and the
+    /// arm's joints chosen by this step's QP rows (their least violation when infeasible, the
+    /// escape itself if the chain brakes); without it, `escape` as it is.
+    fn arm_dodge(&mut self, escape: VectorN) -> Result<VectorN> {
+        if !self.params.backup_arm_dodge {
+            return Ok(escape);
+        }
+        let (mut lo, mut hi) = (self.limits.velocity_lo, self.limits.velocity_hi);
+        for k in 0..2 {
+            lo[k] = escape[k];
+            hi[k] = escape[k];
+        }
+        let res = self.solver.solve(&escape, &self.constraints, &lo, &hi)?;
+        Ok(if res.outcome == QpOutcome::Braking {
+            escape
+        } else {
+            res.u
+        })
     }
 
     /// Every escape the gatekeeper's search from now would check if the next
@@ -1298,31 +1300,6 @@ fn qp_settings(params: &FilterParams) -> QpSettings {
         },
         ..QpSettings::default()
     }
-}
-
-/// With `on`, the unverified `escape` with its base velocity pinned and the arm's joints
-/// chosen by the QP's rows (its least violation when infeasible); else `escape` as it is.
-fn arm_dodge(
-    on: bool,
-    solver: &mut QpSolver,
-    constraints: &Constraints,
-    limits: &Limits,
-    escape: VectorN,
-) -> Result<VectorN> {
-    if !on {
-        return Ok(escape);
-    }
-    let (mut lo, mut hi) = (limits.velocity_lo, limits.velocity_hi);
-    for k in 0..2 {
-        lo[k] = escape[k];
-        hi[k] = escape[k];
-    }
-    let res = solver.solve(&escape, constraints, &lo, &hi)?;
-    Ok(if res.outcome == QpOutcome::Braking {
-        escape
-    } else {
-        res.u
-    })
 }
 
 /// Times at which [`CheckSetup::penetration`] measures an escape that fails at once (every
