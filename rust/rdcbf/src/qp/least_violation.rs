@@ -34,9 +34,13 @@ pub const LEAST_VIOLATION_PULL: Real = 1e4;
 /// The most stage-A projections per class (the first and its repetitions, see
 /// [`Relaxation::LeastViolation`](super::Relaxation::LeastViolation)): the first usually
 /// reaches the least violation and proves it (see [`LEAST_VIOLATION_CONE_TOLERANCE`]), finite
-/// termination otherwise usually takes one repetition; a class still improving after four
-/// keeps its best answer, which is then not least but is reported as it is.
-pub const LEAST_VIOLATION_MAX_STEPS: usize = 4;
+/// termination otherwise usually takes one repetition; a class still improving after eight
+/// keeps its best answer, which is then not least but is reported as it is. Each repetition
+/// moves the answer by about `M lambda` along a direction of small multiplier `lambda`: with
+/// four, a row whose coefficient on one joint was 3e-5 of its norm (the proptest case in
+/// `tests/qp_least_violation.proptest-regressions`) stopped 2.4e-5 above the least violation,
+/// worse than the shared slack; it takes six.
+pub const LEAST_VIOLATION_MAX_STEPS: usize = 8;
 
 /// The margin (in units of `u`) by which stage B relaxes each class beyond its least
 /// violation, and by which a stage-A repetition must lower the violation to count as
