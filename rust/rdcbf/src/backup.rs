@@ -587,7 +587,7 @@ impl<'a> CheckSetup<'a> {
         };
         // The turn model stays on top of the acceleration bound: predicting an obstacle with a
         // bound by the bound alone collided in 13 of 8,000 held-out hard episodes against 9
-        // with both (README, "Acceleration bounds").
+        // with both (docs/experiments.md, "Acceleration bounds").
         Prediction {
             centre,
             bound,

@@ -236,7 +236,7 @@ pub struct FilterParams {
     /// `backup_horizon + backup_reserve`, while the escapes from now need only
     /// `backup_horizon`; so it turns to a verified escape while one still exists, before the
     /// state closes in. 0 (the default) asks the same horizon of both; 0.5 was measured and
-    /// not made the default (README, "A reserve in time, a committed plan, a longer horizon").
+    /// not made the default (docs/experiments.md, "A reserve in time, a committed plan, a longer horizon").
     pub backup_reserve: Real,
     /// What the filter applies when no escape verifies and the longest-surviving one is clear
     /// of every structure (obstacles measured static) over the horizon: `true` applies that
