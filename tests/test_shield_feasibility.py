@@ -324,15 +324,13 @@ def test_the_qp_answer_needs_an_escape_for_the_horizon_plus_the_reserve(env):
     """A ring of balls closes in from every side. With ``backup_reserve`` 0.5 s, while some
     escape keeps clear for the horizon plus the reserve from where the QP's answer leads, the
     answer is applied (``qp_verified``, its survival that long); once only the horizon is left,
-    it turns to a verified escape from now, where the default (no reserve) still applies the
+    it turns to a verified escape from now, where a filter without a reserve still applies the
     answer."""
     q, qdot = env.robot_state()
     u_nom = np.zeros(8)
     u_nom[0] = 0.5
     zero = {"eps_v_abs": 0.0, "eps_v_rel": 0.0, "omega0": 0.0, "omega1": 0.0}
-    defaults = _rdcbf.FilterParams()
-    assert defaults.backup_reserve == 0.0
-    horizon = defaults.backup_horizon
+    horizon = _rdcbf.FilterParams().backup_horizon
     dt = 0.02
     extra = 0.5
     seen = set()
@@ -341,9 +339,11 @@ def test_the_qp_answer_needs_an_escape_for_the_horizon_plus_the_reserve(env):
         reserve = make_filter(
             env.robot_description, make_params("rdcbf", {**zero, "backup_reserve": extra})
         )
-        default = make_filter(env.robot_description, make_params("rdcbf", zero))
+        plain = make_filter(
+            env.robot_description, make_params("rdcbf", {**zero, "backup_reserve": 0.0})
+        )
         _, r = reserve.step(q, qdot, u_nom, dt, ring)
-        _, r0 = default.step(q, qdot, u_nom, dt, ring)
+        _, r0 = plain.step(q, qdot, u_nom, dt, ring)
         assert r0.backup == "qp_verified" and r0.backup_survival == pytest.approx(dt + horizon)
         if r.backup == "qp_verified":
             assert r.backup_survival == pytest.approx(dt + horizon + extra)

@@ -235,8 +235,8 @@ pub struct FilterParams {
     /// robot accepts the QP's answer only into states it could escape from for
     /// `backup_horizon + backup_reserve`, while the escapes from now need only
     /// `backup_horizon`; so it turns to a verified escape while one still exists, before the
-    /// state closes in. 0 (the default) asks the same horizon of both; 0.5 was measured and
-    /// not made the default (docs/experiments.md, "A reserve in time, a committed plan, a longer horizon").
+    /// state closes in. 0.25 is the default since 2026-12-18 (docs/experiments.md, "A
+    /// reserve of a quarter second"); 0 asks the same horizon of both, as before.
     pub backup_reserve: Real,
     /// What the filter applies when no escape verifies and the longest-surviving one is clear
     /// of every structure (obstacles measured static) over the horizon: `true` applies that
@@ -329,7 +329,7 @@ impl Default for FilterParams {
             backup_stop_share: 0.9,
             backup_band_share: 0.0,
             backup_accel_scale: 1.0,
-            backup_reserve: 0.0,
+            backup_reserve: 0.25,
             backup_direct: true,
             backup_direct_movers: false,
             backup_hysteresis: 0.0,

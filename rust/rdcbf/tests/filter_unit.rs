@@ -759,13 +759,20 @@ fn backup_direct_applies_an_unverified_escape_clear_of_structures_as_it_is() {
     assert!(escape.is_some_and(|e| !e.verdict.verified), "{escape:?}");
     assert_ne!(base(&u_direct_w), base(&u_direct));
 
-    // Where an escape verifies, the switch changes nothing.
+    // Where something verifies (the QP's answer, or with the default reserve a dogleg from
+    // now), the switch changes nothing.
     let mut slower = closing_row(1.3, 0.8);
     slower.push(static_box(-0.4, 0.4, 0.05, 0.05));
     let (u_a, r_a, _) = step(false, &slower);
     let (u_b, r_b, _) = step(true, &slower);
     assert_eq!((u_a, r_a), (u_b, r_b));
-    assert_eq!(r_b.backup, BackupUse::QpVerified);
+    assert!(
+        matches!(
+            r_b.backup,
+            BackupUse::QpVerified | BackupUse::Escape | BackupUse::Dogleg
+        ),
+        "{r_b:?}"
+    );
 }
 
 /// `obs` one control period on, each moved by its measured velocity.
