@@ -18,11 +18,11 @@ from training.tally import UNVERIFIED_BACKUPS
 
 STATUSES = {"solved", "fallback", "relaxed", "braking", "backup"}
 BACKUP_USES = set(_rdcbf.BACKUP_USES)
-#: The default until 2026-12-17 (docs/experiments.md, "The default of 2026-12-17"): without the later
-#: doglegs and the estimate's projection.
+#: The default until 2026-12-17 (docs/experiments.md, "The default of 2026-12-17"): without
+#: the later doglegs, the estimate's projection and the reserve.
 SHORT = (
     "rdcbf:backup_horizon=0.6,backup_stop_share=0,backup_band_share=1,backup_dogleg=false,"
-    "clamp_estimate=false"
+    "clamp_estimate=false,backup_reserve=0"
 )
 
 
@@ -235,14 +235,15 @@ def test_paper_filter_never_reports_a_backup():
 @pytest.mark.parametrize(("tier", "seed"), [("easy", 1324), ("hard", 1744)])
 def test_a_robot_waiting_for_traffic_keeps_its_verified_stop(tier, seed):
     """The two generated episodes the default collided in until the committed-stop fix
-    (docs/experiments.md, "What the committed-stop fix fixed"): the robot stood waiting, standing still
-    committed, and lost that verified wait when the QP's answer stopped verifying, because the
-    search from now skipped the committed slot, where alone standing still was listed. They
+    (docs/experiments.md, "What the committed-stop fix fixed"): the robot stood waiting,
+    standing still committed, and lost that verified wait when the QP's answer stopped
+    verifying, because the search from now skipped the committed slot, where alone standing
+    still was listed. They
     collided for 17 and 77 steps then; the unit test `the_candidates_after_the_committed_one_are
     _the_full_set` (filter.rs) checks the ordering itself. Run in the 0.6 s configuration the
     fix was made in: under today's default `gen-easy-mixed-1324` collides again for another
-    reason, a stop short of a table leg where two movers close in (docs/experiments.md, "The default of
-    2026-12-17")."""
+    reason, a stop short of a table leg where two movers close in (docs/experiments.md, "The
+    default of 2026-12-17")."""
     task = sb.EpisodeTask(0, tier, seed, sb.parse_variant(SHORT))
     record = sb.run_task(task)
     assert not record.get("error"), record.get("error")
@@ -253,7 +254,8 @@ def test_a_robot_waiting_for_traffic_keeps_its_verified_stop(tier, seed):
 def test_unverified_steps_are_the_steps_no_escape_was_verified_for():
     """The benchmark's ``unverified_steps`` counts the steps whose ``info["shield_backup"]``
     says the gatekeeper found no verified escape (``gen-hard-mixed-3474``, held out, has some:
-    docs/experiments.md, "Seeds 2000-3999: the held-out estimate"), and ``dogleg_steps`` those it answered with a two-leg escape."""
+    docs/experiments.md, "Seeds 2000-3999: the held-out estimate"), and ``dogleg_steps`` those
+    it answered with a two-leg escape."""
     assert set(UNVERIFIED_BACKUPS) == {"qp_unverified", "escape_unverified", "dogleg_unverified"}
     task = sb.EpisodeTask(0, "hard", 3474, sb.parse_variant("rdcbf"))
     record, steps = sb.run_scenario(task, sb.scenario_of(task), keep_steps=True)
