@@ -108,6 +108,7 @@ class FilterParams:
     backup_arm_dodge: bool
     backup_dogleg: bool
     backup_graded_dogleg: bool
+    backup_reserve_escapes: bool
     clamp_estimate: bool
     def __new__(cls, **kwargs: Any) -> FilterParams: ...
     @staticmethod

@@ -574,8 +574,17 @@ impl Filter {
         // what the caller wants; the committed one is not preferred here: re-committing to the
         // same retreat lets an obstacle herd the robot ahead of it).
         let skip = usize::from(b.committed.is_some());
-        let order = side_first(b.committed, &candidates[skip..]);
-        let verified = first_verified(&now, order, stop_share, dt);
+        let order = || side_first(b.committed, &candidates[skip..]);
+        // With `backup_reserve_escapes`, an escape that keeps the reserve comes first.
+        let longer = CheckSetup {
+            horizon: p.backup_horizon + p.backup_reserve,
+            ..now
+        };
+        let verified = (p.backup_reserve_escapes && p.backup_reserve > 0.0)
+            .then(|| first_verified(&longer, order(), stop_share, dt))
+            .flatten()
+            .map(|v| (v, longer.horizon))
+            .or_else(|| first_verified(&now, order(), stop_share, dt).map(|v| (v, now.horizon)));
         if verified.is_none() && p.backup_dogleg {
             // No straight or braking escape verifies: one that turns (or waits, then leaves)
             // may.
@@ -590,7 +599,7 @@ impl Filter {
         // command keeps every barrier (below).
         let mut least: Option<(Vector3, (Real, Real))> = None;
         let (v, survival, verified) = match verified {
-            Some(v) => (v, now.horizon, true),
+            Some((v, horizon)) => (v, horizon, true),
             // Nothing verified: the escape that stays clear longest.
             None => {
                 // With `backup_graded`, the escapes verified under the largest share of the

@@ -285,6 +285,13 @@ pub struct FilterParams {
     /// that share and applies its first leg as it is (`true`, the default since 2026-12-18,
     /// `dogleg_unverified`), before it moves on to the next share.
     pub backup_graded_dogleg: bool,
+    /// Whether the escapes from now also prefer the reserve (`backup_reserve > 0`): the search
+    /// from now first looks, in its order, for an escape that verifies for `backup_horizon +
+    /// backup_reserve`, and only if none does for one that verifies for `backup_horizon`
+    /// (`false`, the default: every escape from now needs only `backup_horizon`). A chain of
+    /// escapes each verified for the horizon alone can lead the robot, one step at a time,
+    /// into a state with none; preferring the longer ones keeps the reserve while escaping.
+    pub backup_reserve_escapes: bool,
     /// Whether the feasibility-preserving shield projects the observer's estimate `d_hat`
     /// onto the ball `|d| <= omega0` the disturbance is known to stay in before using it, in
     /// its rows and its backup (`true`, the default). The projection onto a convex set that
@@ -338,6 +345,7 @@ impl Default for FilterParams {
             backup_arm_dodge: true,
             backup_dogleg: true,
             backup_graded_dogleg: true,
+            backup_reserve_escapes: false,
             clamp_estimate: true,
         }
     }
@@ -494,7 +502,7 @@ pub enum ParamValue<'a> {
     /// A switch (`self_collision`, `floor`, `joint_limits`, `eps_v_along`,
     /// `backup_direct`, `backup_direct_movers`, `backup_graded`,
     /// `backup_structures_first`, `backup_arm_dodge`, `backup_dogleg`, `backup_graded_dogleg`,
-    /// `clamp_estimate`).
+    /// `backup_reserve_escapes`, `clamp_estimate`).
     Bool(bool),
     /// A mode by name (`variant`, `feasibility`).
     Name(&'a str),
@@ -546,6 +554,7 @@ macro_rules! bool_fields {
             backup_arm_dodge,
             backup_dogleg,
             backup_graded_dogleg,
+            backup_reserve_escapes,
             clamp_estimate
         )
     };

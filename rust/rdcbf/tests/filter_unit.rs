@@ -1353,3 +1353,73 @@ fn backup_arm_dodge_pins_the_escapes_base_and_lets_the_arm_keep_its_rows() {
     println!("{applied} applied as they are: {held_clear} with every row kept, {dodged} dodged");
     assert!(applied > 0 && dodged > 0, "{applied} {held_clear} {dodged}");
 }
+
+#[test]
+fn backup_reserve_escapes_applies_the_first_escape_that_keeps_the_reserve() {
+    // Drawn traps, with the rows closing from farther away than in the trap tests so that some
+    // escapes verify. With `backup_reserve_escapes`, where the QP's answer does not verify,
+    // the escape applied is the first in the search's order that verifies for the horizon
+    // plus the reserve (asked of a filter whose own horizon is that long), reported with that
+    // survival; where none does, the answer is the one without the switch.
+    let (q, qdot) = (start(), VectorN::zeros());
+    let u_nom = ahead();
+    let off = FilterParams::default();
+    assert!(!off.backup_reserve_escapes && off.backup_reserve > 0.0);
+    let on = FilterParams {
+        backup_reserve_escapes: true,
+        ..off
+    };
+    let long = FilterParams {
+        backup_horizon: off.backup_horizon + off.backup_reserve,
+        backup_reserve: 0.0,
+        ..off
+    };
+    let mut rng = Rng::new(29);
+    let (mut kept, mut changed) = (0, 0);
+    for _ in 0..400 {
+        let mut obs = drawn_trap(&mut rng);
+        // Move the whole scene away by up to a metre: from some distances the row closes in
+        // after the horizon but before the reserve runs out.
+        let shift = Vector3::new(rng.uniform(0.0, 1.0), 0.0, 0.0);
+        obs = obs
+            .iter()
+            .map(|o| {
+                o.moved_to(&(o.position() + shift), &o.velocity)
+                    .expect("moved")
+            })
+            .collect();
+        let mut f_on = new_filter(on, bounds());
+        let mut f_off = new_filter(off, bounds());
+        let (u_on, r_on) = f_on.step(&q, &qdot, &u_nom, &obs, DT).expect("step");
+        let (u_off, r_off) = f_off.step(&q, &qdot, &u_nom, &obs, DT).expect("step");
+        let longer = new_filter(long, bounds())
+            .explain_escapes(&q, &u_nom, &obs, DT)
+            .expect("explain");
+        let first = longer
+            .iter()
+            .find(|e| e.verdict.verified || e.stop.is_some());
+        let reserve = off.backup_horizon + off.backup_reserve;
+        match first {
+            Some(e) if r_off.backup != BackupUse::QpVerified => {
+                assert_eq!(r_on.backup, BackupUse::Escape, "{r_on:?}");
+                if r_on.backup_survival == off.backup_horizon {
+                    // The herding rule answered first, the same with and without the switch.
+                    assert_eq!((u_on, r_on), (u_off, r_off));
+                    continue;
+                }
+                assert_eq!(r_on.backup_survival, reserve, "{r_on:?}");
+                let applied = applied_base(&f_on, &u_on);
+                assert!(
+                    (applied - e.velocity).norm() < 1e-9,
+                    "{applied:?} against {:?}",
+                    e.velocity
+                );
+                kept += 1;
+                changed += usize::from(u_on != u_off);
+            }
+            _ => assert_eq!((u_on, r_on), (u_off, r_off)),
+        }
+    }
+    println!("{kept} escapes kept the reserve, {changed} differ from the answer without it");
+    assert!(kept > 0 && changed > 0, "{kept} {changed}");
+}
