@@ -234,9 +234,10 @@ pub struct FilterParams {
     /// must verify, `>= 0`: a tightening in time, as `backup_buffer` is one in distance. The
     /// robot accepts the QP's answer only into states it could escape from for
     /// `backup_horizon + backup_reserve`, while the escapes from now need only
-    /// `backup_horizon`; so it turns to a verified escape while one still exists, before the
-    /// state closes in. 0.25 is the default since 2026-12-18 (docs/experiments.md, "A
-    /// reserve of a quarter second"); 0 asks the same horizon of both, as before.
+    /// `backup_horizon` (they prefer the longer one with `backup_reserve_escapes`); so it
+    /// turns to a verified escape while one still exists, before the state closes in. 0.25 is
+    /// the default since 2026-12-18 (docs/experiments.md, "A reserve of a quarter second"); 0
+    /// asks the same horizon of both, as before.
     pub backup_reserve: Real,
     /// What the filter applies when no escape verifies and the longest-surviving one is clear
     /// of every structure (obstacles measured static) over the horizon: `true` applies that
@@ -288,9 +289,10 @@ pub struct FilterParams {
     /// Whether the escapes from now also prefer the reserve (`backup_reserve > 0`): the search
     /// from now first looks, in its order, for an escape that verifies for `backup_horizon +
     /// backup_reserve`, and only if none does for one that verifies for `backup_horizon`
-    /// (`false`, the default: every escape from now needs only `backup_horizon`). A chain of
-    /// escapes each verified for the horizon alone can lead the robot, one step at a time,
-    /// into a state with none; preferring the longer ones keeps the reserve while escaping.
+    /// (`true`, the default since 2026-12-18, evening; `false`: every escape from now needs
+    /// only `backup_horizon`). A chain of escapes each verified for the horizon alone can lead
+    /// the robot, one step at a time, into a state with none; preferring the longer ones keeps
+    /// the reserve while escaping (docs/experiments.md, "Escapes that keep the reserve").
     pub backup_reserve_escapes: bool,
     /// Whether the feasibility-preserving shield projects the observer's estimate `d_hat`
     /// onto the ball `|d| <= omega0` the disturbance is known to stay in before using it, in
@@ -345,7 +347,7 @@ impl Default for FilterParams {
             backup_arm_dodge: true,
             backup_dogleg: true,
             backup_graded_dogleg: true,
-            backup_reserve_escapes: false,
+            backup_reserve_escapes: true,
             clamp_estimate: true,
         }
     }

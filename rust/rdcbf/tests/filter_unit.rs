@@ -1363,11 +1363,11 @@ fn backup_reserve_escapes_applies_the_first_escape_that_keeps_the_reserve() {
     // survival; where none does, the answer is the one without the switch.
     let (q, qdot) = (start(), VectorN::zeros());
     let u_nom = ahead();
-    let off = FilterParams::default();
-    assert!(!off.backup_reserve_escapes && off.backup_reserve > 0.0);
-    let on = FilterParams {
-        backup_reserve_escapes: true,
-        ..off
+    let on = FilterParams::default();
+    assert!(on.backup_reserve_escapes && on.backup_reserve > 0.0);
+    let off = FilterParams {
+        backup_reserve_escapes: false,
+        ..on
     };
     let long = FilterParams {
         backup_horizon: off.backup_horizon + off.backup_reserve,
