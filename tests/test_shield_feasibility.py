@@ -253,17 +253,17 @@ def test_a_robot_waiting_for_traffic_keeps_its_verified_stop(tier, seed):
 
 def test_unverified_steps_are_the_steps_no_escape_was_verified_for():
     """The benchmark's ``unverified_steps`` counts the steps whose ``info["shield_backup"]``
-    says the gatekeeper found no verified escape (``gen-hard-mixed-3474``, held out, has some:
-    docs/experiments.md, "Seeds 2000-3999: the held-out estimate"), and ``dogleg_steps`` those
-    it answered with a two-leg escape."""
+    says the gatekeeper found no verified escape, and ``dogleg_steps`` those it answered with
+    a two-leg escape (hard seed 3783 of the held-out 2000-3999 has both with the default of
+    2026-12-18, evening)."""
     assert set(UNVERIFIED_BACKUPS) == {"qp_unverified", "escape_unverified", "dogleg_unverified"}
-    task = sb.EpisodeTask(0, "hard", 3474, sb.parse_variant("rdcbf"))
+    task = sb.EpisodeTask(0, "hard", 3783, sb.parse_variant("rdcbf"))
     record, steps = sb.run_scenario(task, sb.scenario_of(task), keep_steps=True)
     expected = sum(s["backup"] in UNVERIFIED_BACKUPS for s in steps)
     assert expected > 0 and record["unverified_steps"] == expected
     doglegs = sum(s["backup"] == "dogleg" for s in steps)
     assert doglegs > 0 and record["dogleg_steps"] == doglegs
-    paper = sb.EpisodeTask(0, "hard", 3474, sb.parse_variant("rdcbf:feasibility=none"))
+    paper = sb.EpisodeTask(0, "hard", 3783, sb.parse_variant("rdcbf:feasibility=none"))
     assert sb.run_task(paper)["unverified_steps"] == 0
 
 
