@@ -9,7 +9,7 @@ use rdcbf::filter::{Filter, Limits};
 use rdcbf::kinematics::ur5e_on_holonomic_base;
 use rdcbf::math::{Matrix3, Point3, Real, Rotation3, Vector3, VectorN, NDOF};
 use rdcbf::obstacle::{CuboidModel, Obstacle};
-use rdcbf::params::{Feasibility, FilterParams, Variant};
+use rdcbf::params::{Feasibility, FilterParams, ParamValue, Variant};
 use rdcbf::RdcbfError;
 
 /// Every parameter name `FilterParams::validate` may report.
@@ -156,28 +156,73 @@ fn obstacle() -> impl Strategy<Value = Obstacle> {
     })
 }
 
+/// How many switches (`bool` fields) `FilterParams` has.
+const SWITCHES: usize = 13;
+
+/// A random setting of every switch.
+fn switches() -> impl Strategy<Value = [bool; SWITCHES]> {
+    prop::array::uniform13(any::<bool>())
+}
+
+/// `p` with every switch set from `s` (a new switch must be added here and to [`SWITCHES`]:
+/// `the_fuzz_sets_every_switch` checks both).
+fn switched(p: FilterParams, s: [bool; SWITCHES]) -> FilterParams {
+    let [self_collision, floor, joint_limits, eps_v_along, backup_direct, backup_direct_movers, backup_graded, backup_structures_first, backup_dogleg, clamp_estimate, backup_graded_dogleg, backup_arm_dodge, backup_reserve_escapes] =
+        s;
+    FilterParams {
+        self_collision,
+        floor,
+        joint_limits,
+        eps_v_along,
+        backup_direct,
+        backup_direct_movers,
+        backup_graded,
+        backup_structures_first,
+        backup_dogleg,
+        clamp_estimate,
+        backup_graded_dogleg,
+        backup_arm_dodge,
+        backup_reserve_escapes,
+        ..p
+    }
+}
+
+#[test]
+fn the_fuzz_sets_every_switch() {
+    // Each of `switched`'s inputs sets one switch of its own, and there is one per switch.
+    let bools = |p: &FilterParams| -> Vec<bool> {
+        FilterParams::names()
+            .into_iter()
+            .filter_map(|n| match p.get(n) {
+                Some(ParamValue::Bool(b)) => Some(b),
+                _ => None,
+            })
+            .collect()
+    };
+    let off = switched(FilterParams::default(), [false; SWITCHES]);
+    assert_eq!(bools(&off).len(), SWITCHES);
+    assert!(bools(&off).iter().all(|b| !b));
+    let mut seen = [false; SWITCHES];
+    for k in 0..SWITCHES {
+        let mut s = [false; SWITCHES];
+        s[k] = true;
+        let on: Vec<usize> = (0..SWITCHES)
+            .filter(|&i| bools(&switched(FilterParams::default(), s))[i])
+            .collect();
+        assert_eq!(on.len(), 1, "input {k} sets {on:?}");
+        seen[on[0]] = true;
+    }
+    assert!(seen.iter().all(|&b| b));
+}
+
 /// Valid parameters of every variant, with random families switched on or off.
 fn valid_params() -> impl Strategy<Value = FilterParams> {
     (
         prop::sample::select(Variant::ALL.to_vec()),
         (0.5..10.0f64, 0.0..0.5f64, 0.0..0.3f64, 0.05..1.5f64),
         (0.0..2.0f64, 0.0..4.0f64, 0.0..0.1f64, 0.0..1.0f64),
-        (
-            any::<bool>(),
-            any::<bool>(),
-            any::<bool>(),
-            any::<bool>(),
-            any::<bool>(),
-            any::<bool>(),
-            any::<bool>(),
-            any::<bool>(),
-            any::<bool>(),
-            any::<bool>(),
-            any::<bool>(),
-            any::<bool>(),
-        ),
+        switches(),
         prop::sample::select(Feasibility::ALL.to_vec()),
-        any::<bool>(),
     )
         .prop_map(
             |(
@@ -186,9 +231,8 @@ fn valid_params() -> impl Strategy<Value = FilterParams> {
                 (w0, w1, eps, rel),
                 flags,
                 feasibility,
-                reserve_escapes,
             )| {
-                FilterParams {
+                let p = FilterParams {
                     variant,
                     feasibility,
                     gamma,
@@ -199,25 +243,13 @@ fn valid_params() -> impl Strategy<Value = FilterParams> {
                     omega1: w1,
                     eps_v_abs: eps,
                     eps_v_rel: rel,
-                    self_collision: flags.0,
-                    floor: flags.1,
-                    joint_limits: flags.2,
-                    eps_v_along: flags.3,
-                    backup_direct: flags.4,
-                    backup_direct_movers: flags.5,
-                    backup_graded: flags.6,
-                    backup_structures_first: flags.7,
-                    backup_dogleg: flags.8,
-                    clamp_estimate: flags.9,
-                    backup_graded_dogleg: flags.10,
-                    backup_arm_dodge: flags.11,
-                    backup_reserve_escapes: reserve_escapes,
                     // alpha, mu and beta chosen to satisfy the theorem for these gammas.
                     alpha: 50.0,
                     mu: 40.0,
                     beta: 10.0 + w0 * w0 * 100.0,
                     ..FilterParams::default()
-                }
+                };
+                switched(p, flags)
             },
         )
 }
@@ -235,68 +267,40 @@ fn any_params() -> impl Strategy<Value = FilterParams> {
     (
         prop::sample::select(Variant::ALL.to_vec()),
         prop::collection::vec(value(), 26),
-        (
-            any::<bool>(),
-            any::<bool>(),
-            any::<bool>(),
-            any::<bool>(),
-            any::<bool>(),
-            any::<bool>(),
-            any::<bool>(),
-            any::<bool>(),
-            any::<bool>(),
-            any::<bool>(),
-            any::<bool>(),
-            any::<bool>(),
-        ),
+        switches(),
         prop::sample::select(Feasibility::ALL.to_vec()),
-        any::<bool>(),
     )
-        .prop_map(
-            |(variant, v, flags, feasibility, reserve_escapes)| FilterParams {
-                variant,
-                feasibility,
-                backup_horizon: v[16],
-                backup_margin: v[17],
-                backup_buffer: v[18],
-                backup_turn: v[19],
-                backup_stop_share: v[20],
-                backup_band_share: v[21],
-                backup_accel_scale: v[22],
-                backup_reserve: v[23],
-                backup_path_turn: v[24],
-                backup_hysteresis: v[25],
-                gamma: v[0],
-                alpha: v[1],
-                beta: v[2],
-                mu: v[3],
-                omega0: v[4],
-                omega1: v[5],
-                eps_v_abs: v[6],
-                eps_v_rel: v[7],
-                horizon: v[8],
-                robot_horizon: v[9],
-                margin: v[10],
-                activation_distance: v[11],
-                self_margin: v[12],
-                floor_margin: v[13],
-                min_row_norm: v[14],
-                intervention_tolerance: v[15],
-                self_collision: flags.0,
-                floor: flags.1,
-                joint_limits: flags.2,
-                eps_v_along: flags.3,
-                backup_direct: flags.4,
-                backup_direct_movers: flags.5,
-                backup_graded: flags.6,
-                backup_structures_first: flags.7,
-                backup_dogleg: flags.8,
-                clamp_estimate: flags.9,
-                backup_graded_dogleg: flags.10,
-                backup_arm_dodge: flags.11,
-                backup_reserve_escapes: reserve_escapes,
-            },
-        )
+        .prop_map(|(variant, v, flags, feasibility)| FilterParams {
+            variant,
+            feasibility,
+            backup_horizon: v[16],
+            backup_margin: v[17],
+            backup_buffer: v[18],
+            backup_turn: v[19],
+            backup_stop_share: v[20],
+            backup_band_share: v[21],
+            backup_accel_scale: v[22],
+            backup_reserve: v[23],
+            backup_path_turn: v[24],
+            backup_hysteresis: v[25],
+            gamma: v[0],
+            alpha: v[1],
+            beta: v[2],
+            mu: v[3],
+            omega0: v[4],
+            omega1: v[5],
+            eps_v_abs: v[6],
+            eps_v_rel: v[7],
+            horizon: v[8],
+            robot_horizon: v[9],
+            margin: v[10],
+            activation_distance: v[11],
+            self_margin: v[12],
+            floor_margin: v[13],
+            min_row_norm: v[14],
+            intervention_tolerance: v[15],
+            ..switched(FilterParams::default(), flags)
+        })
 }
 
 /// Velocity bounds with `lo <= hi` (sometimes equal), optional joint ranges and workspace.
