@@ -164,27 +164,21 @@ fn switches() -> impl Strategy<Value = [bool; SWITCHES]> {
     prop::array::uniform13(any::<bool>())
 }
 
-/// `p` with every switch set from `s` (a new switch must be added here and to [`SWITCHES`]:
-/// `the_fuzz_sets_every_switch` checks both).
-fn switched(p: FilterParams, s: [bool; SWITCHES]) -> FilterParams {
-    let [self_collision, floor, joint_limits, eps_v_along, backup_direct, backup_direct_movers, backup_graded, backup_structures_first, backup_dogleg, clamp_estimate, backup_graded_dogleg, backup_arm_dodge, backup_reserve_escapes] =
-        s;
-    FilterParams {
-        self_collision,
-        floor,
-        joint_limits,
-        eps_v_along,
-        backup_direct,
-        backup_direct_movers,
-        backup_graded,
-        backup_structures_first,
-        backup_dogleg,
-        clamp_estimate,
-        backup_graded_dogleg,
-        backup_arm_dodge,
-        backup_reserve_escapes,
-        ..p
+/// The names of the switches (`bool` fields), in `FilterParams::names()` order.
+fn switch_names() -> Vec<&'static str> {
+    let p = FilterParams::default();
+    FilterParams::names()
+        .into_iter()
+        .filter(|n| matches!(p.get(n), Some(ParamValue::Bool(_))))
+        .collect()
+}
+
+/// `p` with the switches of [`switch_names`] set from `s`, in that order.
+fn switched(mut p: FilterParams, s: [bool; SWITCHES]) -> FilterParams {
+    for (name, on) in switch_names().into_iter().zip(s) {
+        p.set(name, ParamValue::Bool(on)).expect("a switch");
     }
+    p
 }
 
 #[test]
