@@ -576,14 +576,12 @@ impl Filter {
         let skip = usize::from(b.committed.is_some());
         let order = || side_first(b.committed, &candidates[skip..]);
         // With `backup_reserve_escapes`, an escape that keeps the reserve comes first.
-        let longer = CheckSetup {
+        let longer = (p.backup_reserve_escapes && p.backup_reserve > 0.0).then_some(CheckSetup {
             horizon: p.backup_horizon + p.backup_reserve,
             ..now
-        };
-        let verified = (p.backup_reserve_escapes && p.backup_reserve > 0.0)
-            .then(|| first_verified(&longer, order(), stop_share, dt))
-            .flatten()
-            .map(|v| (v, longer.horizon))
+        });
+        let verified = longer
+            .and_then(|s| first_verified(&s, order(), stop_share, dt).map(|v| (v, s.horizon)))
             .or_else(|| first_verified(&now, order(), stop_share, dt).map(|v| (v, now.horizon)));
         if verified.is_none() && p.backup_dogleg {
             // No straight or braking escape verifies: one that turns (or waits, then leaves)

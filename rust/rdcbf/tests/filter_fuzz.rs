@@ -184,25 +184,22 @@ fn switched(mut p: FilterParams, s: [bool; SWITCHES]) -> FilterParams {
 #[test]
 fn the_fuzz_sets_every_switch() {
     // Each of `switched`'s inputs sets one switch of its own, and there is one per switch.
+    let names = switch_names();
+    assert_eq!(names.len(), SWITCHES, "{names:?}");
     let bools = |p: &FilterParams| -> Vec<bool> {
-        FilterParams::names()
-            .into_iter()
-            .filter_map(|n| match p.get(n) {
-                Some(ParamValue::Bool(b)) => Some(b),
-                _ => None,
-            })
+        names
+            .iter()
+            .map(|n| p.get(n) == Some(ParamValue::Bool(true)))
             .collect()
     };
     let off = switched(FilterParams::default(), [false; SWITCHES]);
-    assert_eq!(bools(&off).len(), SWITCHES);
     assert!(bools(&off).iter().all(|b| !b));
     let mut seen = [false; SWITCHES];
     for k in 0..SWITCHES {
         let mut s = [false; SWITCHES];
         s[k] = true;
-        let on: Vec<usize> = (0..SWITCHES)
-            .filter(|&i| bools(&switched(FilterParams::default(), s))[i])
-            .collect();
+        let set = bools(&switched(FilterParams::default(), s));
+        let on: Vec<usize> = (0..SWITCHES).filter(|&i| set[i]).collect();
         assert_eq!(on.len(), 1, "input {k} sets {on:?}");
         seen[on[0]] = true;
     }

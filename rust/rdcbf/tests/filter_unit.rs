@@ -1398,7 +1398,6 @@ fn backup_reserve_escapes_applies_the_first_escape_that_keeps_the_reserve() {
         let first = longer
             .iter()
             .find(|e| e.verdict.verified || e.stop.is_some());
-        let reserve = off.backup_horizon + off.backup_reserve;
         match first {
             Some(e) if r_off.backup != BackupUse::QpVerified => {
                 assert_eq!(r_on.backup, BackupUse::Escape, "{r_on:?}");
@@ -1407,7 +1406,7 @@ fn backup_reserve_escapes_applies_the_first_escape_that_keeps_the_reserve() {
                     assert_eq!((u_on, r_on), (u_off, r_off));
                     continue;
                 }
-                assert_eq!(r_on.backup_survival, reserve, "{r_on:?}");
+                assert_eq!(r_on.backup_survival, long.backup_horizon, "{r_on:?}");
                 let applied = applied_base(&f_on, &u_on);
                 assert!(
                     (applied - e.velocity).norm() < 1e-9,
