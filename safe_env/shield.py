@@ -330,9 +330,11 @@ class Shield:
         how deep and how long it stays inside the required clearance; what ranks the escapes
         when every one fails at once) with its parts ``penetration_structures`` and
         ``penetration_movers``, ``graded_share`` (for an unverified escape, the largest share
-        of the obstacles' uncertainty it verifies under, of 1/2, 1/4 and 1/8; else None), and
-        ``blocker``, the name of the obstacle that ends the escape first (None: none does). A
-        diagnostic: why nothing verified at a step, and what closed each way out."""
+        of the obstacles' uncertainty it verifies under, of 1/2, 1/4 and 1/8; else None),
+        ``keeps_reserve`` (it, or stopping short, verifies for ``backup_horizon +
+        backup_reserve`` too: what the search from now prefers), and ``blocker``, the name
+        of the obstacle that ends the escape first (None: none does). A diagnostic: why
+        nothing verified at a step, and what closed each way out."""
         env = self.env
         q, _ = env.robot_state()
         self.filter.update_obstacles(*env.measured_obstacle_arrays())

@@ -227,9 +227,14 @@ def test_replay_explain_prints_the_escapes_of_each_step_asked(standin, capsys):
         # when there is one, each with its verdict; a verified escape names no blocker.
         assert len(table) in (17, 18)
         for row in table:
-            # #, (vx, vy), slot, verified, survival, clearance, stops at, depth, blocker
+            # #, (vx, vy), slot, verified, survival, clearance, stops at, reserve, share,
+            # depth, blocker
             fields = row.split()
             assert fields[1].startswith("(") and fields[4] in {"yes", "no"}, row
+            # An escape that keeps the reserve verifies (or stops short) over the horizon too.
+            assert fields[8] in {"yes", "no"}, row
+            if fields[8] == "yes":
+                assert fields[4] == "yes" or fields[7] != "-", row
             fixed, moving = map(float, fields[-2].split("/"))
             assert fixed >= 0.0 and moving >= 0.0, row
             if fields[4] == "yes":
@@ -668,3 +673,47 @@ def test_merge_replaces_a_rerun_variant_and_keeps_the_others(standin, tmp_path):
     sb.main([*argv, "--variants", "rdcbf", "--obstacle-speed", "1.5", "--out", str(faster)])
     with pytest.raises(ValueError, match="obstacle-speed"):
         sb.merge_runs([both, faster], merged)
+
+
+def test_scenario_sets_change_a_copy_of_the_generated_scenario():
+    from safe_env import generate_scenario
+
+    drawn = generate_scenario(3, "hard")
+    sets = [
+        sb.parse_scenario_set(t)
+        for t in ("velocity_measurement.scale=1", "disturbance.amplitude=0")
+    ]
+    assert sets[0] == (("velocity_measurement", "scale"), 1)
+    changed = sb.apply_scenario_sets(drawn, sets)
+    assert changed["velocity_measurement"]["scale"] == 1.0
+    amplitude = changed["disturbance"]["amplitude"]
+    assert amplitude == [0.0] * len(drawn["disturbance"]["amplitude"]) and len(amplitude) == 8
+    # The drawn scenario is untouched.
+    assert drawn["velocity_measurement"]["scale"] != 1.0
+    assert any(a != 0.0 for a in drawn["disturbance"]["amplitude"])
+    assert generate_scenario(3, "hard") == drawn
+    for text, match in (
+        ("velocity_measurement.bogus=1", "velocity_measurement has no key 'bogus'.*'scale'"),
+        ("nothing=1", "the scenario has no key 'nothing'"),
+        ("name.first=1", "name has no key 'first'"),
+        ("name=3", "replaces str"),
+        ("velocity_measurement.scale=fast", "replaces float"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            sb.apply_scenario_sets(drawn, [sb.parse_scenario_set(text)])
+    for bad in ("scale", "velocity_measurement.scale=", ".scale=1", "a..b=1"):
+        with pytest.raises(ValueError, match=r"KEY\.SUBKEY=VALUE"):
+            sb.parse_scenario_set(bad)
+
+
+def test_replay_runs_the_scenario_as_changed(standin, capsys):
+    replay = ["--replay", "easy", "0", "none", "--max-steps", "3"]
+    record = sb.main([*replay, "--scenario-set", "name=whatif", "obstacle_speed=0.1"])
+    assert record["scenario"] == "whatif" and record["steps"] == 3
+    assert "scenario changed: name=whatif, obstacle_speed=0.1" in capsys.readouterr().out
+    for argv in (
+        [*TINY, "--scenario-set", "name=x"],  # not a replay
+        ["--replay", "easy", "0", "none", "--scenario-set", "nothing=1"],
+    ):
+        with pytest.raises(SystemExit):
+            sb.main(argv)

@@ -72,6 +72,7 @@ comparison is made against them.
 from __future__ import annotations
 
 import argparse
+import copy
 import csv
 import json
 import math
@@ -311,6 +312,71 @@ def scenario_of(
     gen = generate if generate is not None else load_generator()[0]
     extra = {} if task.obstacle_speed == 1.0 else {"obstacle_speed": task.obstacle_speed}
     return gen(task.seed, difficulty=task.tier, family=task.family, **extra)
+
+
+def parse_scenario_set(text: str) -> tuple[tuple[str, ...], bool | int | float | str]:
+    """``"a.b=VALUE"`` (``--scenario-set``) -> ``(("a", "b"), value)``, the value read by
+    :func:`parse_value`."""
+    key, sep, value = text.partition("=")
+    path = tuple(part.strip() for part in key.split("."))
+    if not sep or not value.strip() or not all(path):
+        raise ValueError(f"--scenario-set takes KEY.SUBKEY=VALUE, got {text!r}")
+    return path, parse_value(value)
+
+
+def apply_scenario_sets(
+    scenario: Mapping[str, Any], sets: Sequence[tuple[tuple[str, ...], Any]]
+) -> dict[str, Any]:
+    """A copy of ``scenario`` with each ``(path, value)`` of ``sets`` written at its nested
+    key, which must exist (a what-if replay: the velocities told exactly with
+    ``velocity_measurement.scale=1``, no disturbance with ``disturbance.amplitude=0``). A number
+    given for a list of numbers sets every entry; otherwise the value must be of the kind it
+    replaces (a number for a number, a string for a string)."""
+    out = copy.deepcopy(dict(scenario))
+    for path, value in sets:
+        node: Any = out
+        for depth, key in enumerate(path):
+            where = ".".join(path[:depth]) or "the scenario"
+            if not isinstance(node, dict) or key not in node:
+                keys = sorted(node) if isinstance(node, dict) else []
+                raise ValueError(
+                    f"--scenario-set {'.'.join(path)}: {where} has no key {key!r}"
+                    + (f" (its keys: {keys})" if keys else "")
+                )
+            if depth < len(path) - 1:
+                node = node[key]
+        old = node[path[-1]]
+        number = isinstance(value, (int, float)) and not isinstance(value, bool)
+        if (
+            isinstance(old, list)
+            and number
+            and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in old)
+        ):
+            node[path[-1]] = [float(value)] * len(old)
+        elif isinstance(old, bool) and isinstance(value, bool):
+            node[path[-1]] = value
+        elif isinstance(old, (int, float)) and not isinstance(old, bool) and number:
+            node[path[-1]] = float(value) if isinstance(old, float) else value
+        elif isinstance(old, str) and isinstance(value, str):
+            node[path[-1]] = value
+        else:
+            raise ValueError(
+                f"--scenario-set {'.'.join(path)}={value!r}: it replaces "
+                f"{type(old).__name__} {old!r}, of another kind"
+            )
+    return out
+
+
+def _with_scenario_sets(
+    generate: Callable[..., dict[str, Any]], sets: Sequence[tuple[tuple[str, ...], Any]]
+) -> Callable[..., dict[str, Any]]:
+    """``generate`` followed by :func:`apply_scenario_sets` (the replay and its video then see
+    the same changed scenario)."""
+
+    def changed(*args: Any, **kwargs: Any) -> dict[str, Any]:
+        return apply_scenario_sets(generate(*args, **kwargs), sets)
+
+    return changed
 
 
 def replay_command(task: EpisodeTask, video: str | None = None) -> str:
@@ -1394,7 +1460,9 @@ def format_detail(steps: Sequence[Mapping[str, Any]], first: int, last: int) -> 
 def format_escapes(step: int, escapes: Sequence[Mapping[str, Any]]) -> str:
     """The table of one step's escapes (``explain_escapes``): each candidate in the
     gatekeeper's order, its verdict from now, the largest share of the obstacles' uncertainty
-    it verifies under when it does not under the full bounds, its penetration over the horizon
+    it verifies under when it does not under the full bounds, whether it (or stopping short)
+    keeps the reserve (verifies for ``backup_horizon + backup_reserve``, which the search from
+    now prefers), its penetration over the horizon
     from the structures (and the workspace) and from the movers (m s; what ranks the escapes
     when every one fails at once), the obstacle that ends it first and, where the straight
     escape fails but stopping short of a structure verifies, when that one stops."""
@@ -1402,7 +1470,8 @@ def format_escapes(step: int, escapes: Sequence[Mapping[str, Any]]) -> str:
         f"step {step}: the escapes from now, in the order they are tried (the committed slot "
         "is skipped by the search from now)",
         f"{'#':>3}  {'velocity':<16} {'slot':<10} {'verified':<9} {'survival':>9} "
-        f"{'clearance':>10} {'stops at':>9} {'share':>6} {'depth fixed/moving':>19}  blocker",
+        f"{'clearance':>10} {'stops at':>9} {'reserve':>7} {'share':>6} "
+        f"{'depth fixed/moving':>19}  blocker",
     ]
     for k, e in enumerate(escapes):
         vx, vy = e["velocity"]
@@ -1414,7 +1483,8 @@ def format_escapes(step: int, escapes: Sequence[Mapping[str, Any]]) -> str:
             f"{k:>3}  {f'({vx:+.2f}, {vy:+.2f})':<16} "
             f"{'committed' if e['committed'] else '-':<10} {'yes' if e['verified'] else 'no':<9} "
             f"{e['survival']:>9.3f} {'-' if math.isinf(clearance) else f'{clearance:.4f}':>10} "
-            f"{'-' if stop is None else f'{stop:.3f}':>9} {share:>6} {depth:>19}  "
+            f"{'-' if stop is None else f'{stop:.3f}':>9} "
+            f"{'yes' if e['keeps_reserve'] else 'no':>7} {share:>6} {depth:>19}  "
             f"{e['blocker'] or '-'}"
         )
     return "\n".join(lines)
@@ -1537,6 +1607,15 @@ def build_parser() -> argparse.ArgumentParser:
         "escape the gatekeeper checks from now, its verdict and the obstacle that ends it",
     )
     p.add_argument(
+        "--scenario-set",
+        nargs="+",
+        default=None,
+        metavar="KEY.SUBKEY=VALUE",
+        help="with --replay: change the generated scenario before the run (a what-if: "
+        "velocity_measurement.scale=1 tells the velocities exactly, disturbance.amplitude=0 "
+        "removes the disturbance; a number given for a list sets every entry)",
+    )
+    p.add_argument(
         "--merge",
         nargs="+",
         type=Path,
@@ -1597,6 +1676,11 @@ def main(argv: Sequence[str] | None = None) -> Path | dict[str, Any]:
             print(f"report: {path}")
             return path
         generate, difficulties, families = load_generator()
+        scenario_sets = [parse_scenario_set(t) for t in args.scenario_set or []]
+        if scenario_sets and args.replay is None:
+            raise ValueError(f"--scenario-set needs --replay, got {args.scenario_set}")
+        if scenario_sets:
+            generate = _with_scenario_sets(generate, scenario_sets)
         if args.replay is not None:
             tier, seed_text, label = args.replay
             _check_names("tier", [tier], difficulties)
@@ -1622,6 +1706,8 @@ def main(argv: Sequence[str] | None = None) -> Path | dict[str, Any]:
                 raise ValueError(f"--explain needs a shielded variant, got {label!r}")
             if any(k < 1 for k in explain):
                 raise ValueError(f"--explain takes step numbers from 1, got {explain}")
+            if scenario_sets:
+                scenario_of(task, generate)  # a key or value --scenario-set cannot set
         elif args.detail is not None:
             raise ValueError(f"--detail needs --replay, got --detail {args.detail}")
         elif args.explain is not None:
@@ -1645,6 +1731,8 @@ def main(argv: Sequence[str] | None = None) -> Path | dict[str, Any]:
     except ValueError as err:
         parser.error(str(err))
     if args.replay is not None:
+        if scenario_sets:
+            print("scenario changed: " + ", ".join(args.scenario_set))
         record, _ = replay(task, args.video, generate, detail, explain)
         return record
     tasks = build_tasks(

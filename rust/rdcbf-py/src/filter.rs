@@ -401,7 +401,9 @@ impl PyFilter {
     /// ranks the escapes when every one fails at once) with its parts
     /// `penetration_structures` (the structures and the workspace) and `penetration_movers`,
     /// and `graded_share` (for an unverified escape, the largest share of the obstacles'
-    /// uncertainty, of 1/2, 1/4 and 1/8, under which it verifies, else None). For diagnostics.
+    /// uncertainty, of 1/2, 1/4 and 1/8, under which it verifies, else None), and
+    /// `keeps_reserve` (whether it, or stopping short, also verifies for `backup_horizon +
+    /// backup_reserve`, what the search from now prefers). For diagnostics.
     #[pyo3(signature = (q, u_nom, dt, obstacles = None))]
     fn explain_escapes<'py>(
         &mut self,
@@ -434,6 +436,7 @@ impl PyFilter {
             d.set_item("penetration_structures", e.penetration.structures)?;
             d.set_item("penetration_movers", e.penetration.movers)?;
             d.set_item("graded_share", e.graded_share)?;
+            d.set_item("keeps_reserve", e.keeps_reserve)?;
             out.append(d)?;
         }
         Ok(out)

@@ -160,6 +160,11 @@ pub struct EscapeVerdict {
     /// [`FilterParams::backup_graded`] ranks by), `None` when it does under none of them or
     /// under the full bounds.
     pub graded_share: Option<Real>,
+    /// Whether the escape (straight, or stopping short of a structure) also verifies for
+    /// `backup_horizon + backup_reserve`: what the search from now prefers with
+    /// [`FilterParams::backup_reserve_escapes`]. Equal to `verified || stop.is_some()` when
+    /// `backup_reserve` is 0.
+    pub keeps_reserve: bool,
 }
 
 /// What one filter step did.
@@ -761,6 +766,10 @@ impl Filter {
             .workspace
             .map(|w| (Point3::new(q[0], q[1], 0.0), w));
         let setup = search_from_now(&p, &now, obstacles, &eps_v, workspace);
+        let longer = CheckSetup {
+            horizon: p.backup_horizon + p.backup_reserve,
+            ..setup
+        };
         let mut scratch = Vec::new();
         let out = buffer[..n]
             .iter()
@@ -787,6 +796,7 @@ impl Filter {
                     verdict,
                     blocker,
                     stop,
+                    keeps_reserve: verified_escape(&longer, v, p.backup_stop_share, dt).is_some(),
                     penetration: setup.penetration_parts(v, PENETRATION_SAMPLES),
                     graded_share: if verdict.verified {
                         None

@@ -1390,11 +1390,22 @@ fn backup_reserve_escapes_applies_the_first_escape_that_keeps_the_reserve() {
             .collect();
         let mut f_on = new_filter(on, bounds());
         let mut f_off = new_filter(off, bounds());
+        let mine = f_on.explain_escapes(&q, &u_nom, &obs, DT).expect("explain");
         let (u_on, r_on) = f_on.step(&q, &qdot, &u_nom, &obs, DT).expect("step");
         let (u_off, r_off) = f_off.step(&q, &qdot, &u_nom, &obs, DT).expect("step");
         let longer = new_filter(long, bounds())
             .explain_escapes(&q, &u_nom, &obs, DT)
             .expect("explain");
+        // The explanation's own `keeps_reserve` is the longer filter's verdict.
+        assert_eq!(mine.len(), longer.len());
+        for (m, l) in mine.iter().zip(&longer) {
+            assert_eq!(m.velocity, l.velocity);
+            assert_eq!(
+                m.keeps_reserve,
+                l.verdict.verified || l.stop.is_some(),
+                "{m:?}"
+            );
+        }
         let first = longer
             .iter()
             .find(|e| e.verdict.verified || e.stop.is_some());
