@@ -327,7 +327,9 @@ def test_the_qp_answer_needs_an_escape_for_the_horizon_plus_the_reserve(env):
     escape keeps clear for the horizon plus the reserve from where the QP's answer leads, the
     answer is applied (``qp_verified``, its survival that long); once only the horizon is left,
     it turns to a verified escape from now, where a filter without a reserve still applies the
-    answer."""
+    answer. The escapes from now need only the horizon here (``backup_reserve_escapes`` off:
+    with it an escape that keeps the reserve would report that survival instead, its own test
+    is in filter_unit.rs)."""
     q, qdot = env.robot_state()
     u_nom = np.zeros(8)
     u_nom[0] = 0.5
@@ -339,7 +341,10 @@ def test_the_qp_answer_needs_an_escape_for_the_horizon_plus_the_reserve(env):
     for radius in (1.6, 1.8, 2.0, 2.2):
         ring = _closing_ring(q, radius, 0.9)
         reserve = make_filter(
-            env.robot_description, make_params("rdcbf", {**zero, "backup_reserve": extra})
+            env.robot_description,
+            make_params(
+                "rdcbf", {**zero, "backup_reserve": extra, "backup_reserve_escapes": False}
+            ),
         )
         plain = make_filter(
             env.robot_description, make_params("rdcbf", {**zero, "backup_reserve": 0.0})
