@@ -698,6 +698,7 @@ def test_scenario_sets_change_a_copy_of_the_generated_scenario():
         ("name.first=1", "name has no key 'first'"),
         ("name=3", "replaces str"),
         ("velocity_measurement.scale=fast", "replaces float"),
+        ("max_episode_steps=10.5", "replaces int"),
     ):
         with pytest.raises(ValueError, match=match):
             sb.apply_scenario_sets(drawn, [sb.parse_scenario_set(text)])

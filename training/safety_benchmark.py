@@ -331,7 +331,7 @@ def apply_scenario_sets(
     key, which must exist (a what-if replay: the velocities told exactly with
     ``velocity_measurement.scale=1``, no disturbance with ``disturbance.amplitude=0``). A number
     given for a list of numbers sets every entry; otherwise the value must be of the kind it
-    replaces (a number for a number, a string for a string)."""
+    replaces (a number for a float, an integer for an integer, a string for a string)."""
     out = copy.deepcopy(dict(scenario))
     for path, value in sets:
         node: Any = out
@@ -355,8 +355,10 @@ def apply_scenario_sets(
             node[path[-1]] = [float(value)] * len(old)
         elif isinstance(old, bool) and isinstance(value, bool):
             node[path[-1]] = value
-        elif isinstance(old, (int, float)) and not isinstance(old, bool) and number:
-            node[path[-1]] = float(value) if isinstance(old, float) else value
+        elif isinstance(old, float) and number:
+            node[path[-1]] = float(value)
+        elif isinstance(old, int) and not isinstance(old, bool) and isinstance(value, int):
+            node[path[-1]] = value
         elif isinstance(old, str) and isinstance(value, str):
             node[path[-1]] = value
         else:
