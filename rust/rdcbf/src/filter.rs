@@ -581,10 +581,8 @@ impl Filter {
         let skip = usize::from(b.committed.is_some());
         let order = || side_first(b.committed, &candidates[skip..]);
         // With `backup_reserve_escapes`, an escape that keeps the reserve comes first.
-        let longer = (p.backup_reserve_escapes && p.backup_reserve > 0.0).then_some(CheckSetup {
-            horizon: p.backup_horizon + p.backup_reserve,
-            ..now
-        });
+        let longer =
+            (p.backup_reserve_escapes && p.backup_reserve > 0.0).then(|| keeping_reserve(&p, &now));
         let verified = longer
             .and_then(|s| first_verified(&s, order(), stop_share, dt).map(|v| (v, s.horizon)))
             .or_else(|| first_verified(&now, order(), stop_share, dt).map(|v| (v, now.horizon)));
@@ -766,10 +764,7 @@ impl Filter {
             .workspace
             .map(|w| (Point3::new(q[0], q[1], 0.0), w));
         let setup = search_from_now(&p, &now, obstacles, &eps_v, workspace);
-        let longer = CheckSetup {
-            horizon: p.backup_horizon + p.backup_reserve,
-            ..setup
-        };
+        let longer = keeping_reserve(&p, &setup);
         let mut scratch = Vec::new();
         let out = buffer[..n]
             .iter()
@@ -1069,6 +1064,16 @@ fn stops_short(setup: &CheckSetup<'_>, v: &Vector3, share: Real, dt: Real) -> Op
     }
     let stop = (walls.survival - setup.t0) * share;
     (stop >= dt && setup.check_stopping(v, stop, setup.horizon).verified).then_some(stop)
+}
+
+/// The search from now (`now`) over `backup_horizon + backup_reserve`: the escapes that keep
+/// the reserve, which `backup_reserve_escapes` prefers and [`EscapeVerdict::keeps_reserve`]
+/// reports.
+fn keeping_reserve<'a>(p: &FilterParams, now: &CheckSetup<'a>) -> CheckSetup<'a> {
+    CheckSetup {
+        horizon: p.backup_horizon + p.backup_reserve,
+        ..*now
+    }
 }
 
 /// What the backup command cancels of the disturbance (`d_hat`, the observer's estimate, for
