@@ -696,9 +696,10 @@ def test_scenario_sets_change_a_copy_of_the_generated_scenario():
         ("velocity_measurement.bogus=1", "velocity_measurement has no key 'bogus'.*'scale'"),
         ("nothing=1", "the scenario has no key 'nothing'"),
         ("name.first=1", "name has no key 'first'"),
-        ("name=3", "replaces str"),
-        ("velocity_measurement.scale=fast", "replaces float"),
-        ("max_episode_steps=10.5", "replaces int"),
+        ("name=3", "scenario.name must be a non-empty string, got 3"),
+        ("velocity_measurement.scale=fast", "velocity_measurement.scale must be a number"),
+        ("velocity_measurement.scale=-1", r"velocity_measurement.scale must be >= 0"),
+        ("max_episode_steps=10.5", "max_episode_steps must be a positive integer, got 10.5"),
     ):
         with pytest.raises(ValueError, match=match):
             sb.apply_scenario_sets(drawn, [sb.parse_scenario_set(text)])

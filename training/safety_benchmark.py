@@ -330,14 +330,19 @@ def apply_scenario_sets(
     """A copy of ``scenario`` with each ``(path, value)`` of ``sets`` written at its nested
     key, which must exist (a what-if replay: the velocities told exactly with
     ``velocity_measurement.scale=1``, no disturbance with ``disturbance.amplitude=0``). A number
-    given for a list of numbers sets every entry; otherwise the value must be of the kind it
-    replaces (a number for a float, an integer for an integer, a string for a string)."""
+    given for a list of numbers sets every entry. The result is checked by the scenario schema
+    (``safe_env.scenario.parse_scenario``), whose errors name the field and what it takes."""
+    from safe_env.scenario import parse_scenario
+
+    def number(x: Any) -> bool:
+        return isinstance(x, int | float) and not isinstance(x, bool)
+
     out = copy.deepcopy(dict(scenario))
     for path, value in sets:
         node: Any = out
         for depth, key in enumerate(path):
-            where = ".".join(path[:depth]) or "the scenario"
             if not isinstance(node, dict) or key not in node:
+                where = ".".join(path[:depth]) or "the scenario"
                 keys = sorted(node) if isinstance(node, dict) else []
                 raise ValueError(
                     f"--scenario-set {'.'.join(path)}: {where} has no key {key!r}"
@@ -346,26 +351,14 @@ def apply_scenario_sets(
             if depth < len(path) - 1:
                 node = node[key]
         old = node[path[-1]]
-        number = isinstance(value, (int, float)) and not isinstance(value, bool)
-        if (
-            isinstance(old, list)
-            and number
-            and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in old)
-        ):
+        if isinstance(old, list) and number(value) and all(number(x) for x in old):
             node[path[-1]] = [float(value)] * len(old)
-        elif isinstance(old, bool) and isinstance(value, bool):
-            node[path[-1]] = value
-        elif isinstance(old, float) and number:
-            node[path[-1]] = float(value)
-        elif isinstance(old, int) and not isinstance(old, bool) and isinstance(value, int):
-            node[path[-1]] = value
-        elif isinstance(old, str) and isinstance(value, str):
-            node[path[-1]] = value
         else:
-            raise ValueError(
-                f"--scenario-set {'.'.join(path)}={value!r}: it replaces "
-                f"{type(old).__name__} {old!r}, of another kind"
-            )
+            node[path[-1]] = value
+    try:
+        parse_scenario(out)
+    except ValueError as err:
+        raise ValueError(f"--scenario-set: {err}") from None
     return out
 
 
