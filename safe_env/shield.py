@@ -94,9 +94,9 @@ class ShieldStats:
         """``steps``, ``interventions``, ``fallbacks`` (any non-fast-path answer: clarabel,
         relaxed or braking), the counts per kind, ``backup`` (steps answered by an escape),
         ``qp_infeasible`` (steps whose CBF-QP was infeasible, whatever answered),
-        ``filter_us_p50`` / ``p99`` / ``mean`` (the filter seen from Python), ``core_us_p50``
-        (the core step inside the binding) and ``python_over_core`` (the ratio of the two
-        medians)."""
+        ``filter_us_p50`` / ``p99`` / ``mean`` / ``max`` (the filter seen from Python; ``max``
+        its slowest step), ``core_us_p50`` / ``core_us_max`` (the core step inside the binding)
+        and ``python_over_core`` (the ratio of the two medians)."""
         t = np.asarray(self.filter_us) if self.filter_us else np.full(1, math.nan)
         core = np.asarray(self.core_us) if self.core_us else np.full(1, math.nan)
         core_p50 = float(np.percentile(core, 50))
@@ -113,7 +113,9 @@ class ShieldStats:
             "filter_us_p50": float(np.percentile(t, 50)),
             "filter_us_p99": float(np.percentile(t, 99)),
             "filter_us_mean": float(np.mean(t)),
+            "filter_us_max": float(np.max(t)),
             "core_us_p50": core_p50,
+            "core_us_max": float(np.max(core)),
             "python_over_core": float(np.percentile(t, 50)) / core_p50,
         }
 

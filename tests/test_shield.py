@@ -56,6 +56,9 @@ def test_every_variant_steps_and_reports(variant):
         for key in ("steps", "interventions", "fallbacks", "filter_us_p50", "filter_us_p99"):
             assert key in stats
         assert stats["steps"] == 5 and np.isfinite(stats["filter_us_p99"])
+        # The slowest step bounds every percentile, from Python and inside the binding.
+        assert stats["filter_us_max"] >= stats["filter_us_p99"] >= stats["filter_us_p50"]
+        assert stats["core_us_max"] >= stats["core_us_p50"] > 0.0
         assert "filter_us" not in info  # wall-clock times stay out of info
     finally:
         env.close()

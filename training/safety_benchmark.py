@@ -28,9 +28,10 @@ m), ``h_min`` (smallest ``info["h_min"]``; NaN unshielded), ``infeasible_steps``
 no escape was verified for, ``training.tally.UNVERIFIED_BACKUPS``), ``dogleg_steps`` (steps
 whose command was a verified two-leg escape, ``info["shield_backup"]`` ``dogleg``),
 ``status_<name>`` (steps per
-``shield_status``), ``filter_us_p50`` / ``filter_us_p99`` (the shield's wall-clock statistics of
-the episode), ``error`` (empty, or the exception of a failed episode) and ``replay`` (the
-command that reruns the episode). Everything but the two timing fields is deterministic: any
+``shield_status``), ``filter_us_p50`` / ``filter_us_p99`` / ``filter_us_max`` (the shield's
+wall-clock statistics of the episode, seen from Python: the median, the 99th percentile and the
+slowest step), ``error`` (empty, or the exception of a failed episode) and ``replay`` (the
+command that reruns the episode). Everything but the three timing fields is deterministic: any
 ``--workers`` gives the same records.
 
 **Cell** (``cells.csv``, one row per tier × variant × planner): ``episodes``, ``failed``,
@@ -43,7 +44,9 @@ and ``backup_steps`` / ``backup_rate`` (per shielded step), ``unverified_steps``
 step; NaN when a merged run predates the field), ``dogleg_steps`` (NaN likewise),
 ``status_<name>`` totals,
 ``min_distance`` (smallest of all episodes) and ``min_distance_median``, ``h_min`` and
-``h_min_median``, ``filter_us_p50`` / ``filter_us_p99`` (medians of the episodes' values).
+``h_min_median``, ``filter_us_p50`` / ``filter_us_p99`` (medians of the episodes' values) and
+``filter_us_max`` (the slowest step of any episode that recorded it: the rare steps where no
+escape verifies search the most; runs from before the field have none).
 
 **Paired** (``paired.csv``, one row per tier × planner × variant other than the first one
 listed, the reference): the same scenarios' success and collision compared pair by pair
@@ -149,7 +152,7 @@ DEFAULT_VARIANTS = ("none", "rdcbf:feasibility=none", "rdcbf")
 STATUS_NAMES: tuple[str, ...] = SHIELD_STATUSES
 WORST_EPISODES = 10
 #: Fields whose values are wall-clock measurements (not reproducible across runs).
-TIMING_FIELDS = ("filter_us_p50", "filter_us_p99")
+TIMING_FIELDS = ("filter_us_p50", "filter_us_p99", "filter_us_max")
 EPISODE_FIELDS: tuple[str, ...] = (
     "tier",
     "family",
@@ -495,6 +498,7 @@ def run_scenario(
         record[f"status_{name}"] = int(result.status.get(name, 0))
     record["filter_us_p50"] = float(stats.get("filter_us_p50", math.nan))
     record["filter_us_p99"] = float(stats.get("filter_us_p99", math.nan))
+    record["filter_us_max"] = float(stats.get("filter_us_max", math.nan))
     return record, env.steps if keep_steps else []
 
 
@@ -626,6 +630,11 @@ def _min(records: Sequence[Mapping[str, Any]], key: str) -> float:
     return float(v.min()) if v.size else math.nan
 
 
+def _max(records: Sequence[Mapping[str, Any]], key: str) -> float:
+    v = _values(records, key)
+    return float(v.max()) if v.size else math.nan
+
+
 def _median(records: Sequence[Mapping[str, Any]], key: str) -> float:
     v = _values(records, key)
     return float(np.median(v)) if v.size else math.nan
@@ -691,6 +700,7 @@ def cell(
         h_min_median=_median(records, "h_min"),
         filter_us_p50=_median(records, "filter_us_p50"),
         filter_us_p99=_median(records, "filter_us_p99"),
+        filter_us_max=_max(records, "filter_us_max"),
     )
     return row
 
@@ -968,9 +978,10 @@ TABLE: tuple[tuple[str, Callable[[Mapping[str, Any]], str]], ...] = (
     ("min dist [m] (min / median)", lambda c: _pair(c, "min_distance", ".3f")),
     ("h_min (min / median)", lambda c: _pair(c, "h_min", ".4f")),
     (
-        "filter p50 / p99 [µs]",
+        "filter p50 / p99 / max [µs]",
         lambda c: (
             f"{format_value(c['filter_us_p50'], '.0f')} / {format_value(c['filter_us_p99'], '.0f')}"
+            f" / {format_value(c.get('filter_us_max', math.nan), '.0f')}"
         ),
     ),
     ("failed", lambda c: format_value(c["failed"], "d")),
@@ -1005,8 +1016,11 @@ NOTES = """\
 * **min dist**: true robot-obstacle distance (m, capped at the env's `distance_max`), smallest
   over all episodes and the median of the episodes' minima; **h_min**: the shield's smallest
   barrier value, the same way (`inf`: no obstacle ever activated a constraint).
-* **filter p50 / p99**: medians over the episodes of the shield's per-episode wall-clock
-  percentiles. `-`: does not apply (no shield) or no episodes.
+* **filter p50 / p99 / max**: medians over the episodes of the shield's per-episode wall-clock
+  percentiles (seen from Python), and the slowest single step of any episode: the rare steps
+  where no escape verifies run the widest searches. Wall-clock times depend on the machine
+  and its load. `-`: does not apply (no shield), no episodes, or not recorded (a merged run
+  from before the column existed).
 """
 
 
