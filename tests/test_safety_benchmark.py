@@ -135,6 +135,7 @@ def test_cli_writes_every_file_with_the_right_columns(cli_run):
         "filter_us_p50",
         "filter_us_p99",
         "filter_us_max",
+        "core_us_max",
     ):
         assert key in cells[0], key
     # JSON without NaN (null instead), the records and the cells in it.
@@ -483,6 +484,7 @@ def record(**kw: Any) -> dict[str, Any]:
         "filter_us_p50": 10.0,
         "filter_us_p99": 30.0,
         "filter_us_max": 90.0,
+        "core_us_max": 60.0,
         "error": "",
         "replay": "r",
     }
@@ -501,6 +503,7 @@ def test_aggregation_on_hand_made_records():
             status_backup=5,
             filter_us_p50=20.0,
             filter_us_max=4000.0,
+            core_us_max=3500.0,
         ),
         record(seed=2, steps=200, timed_out=True, success=False, h_min=math.inf),
         record(seed=3, error="ValueError: x", steps=0, filter_us_max=9000.0),
@@ -530,7 +533,7 @@ def test_aggregation_on_hand_made_records():
     assert c["h_min"] == 0.1 and c["h_min_median"] == pytest.approx(0.1)
     assert c["filter_us_p50"] == pytest.approx(10.0)
     # The slowest step of any episode, not a median: the failed episode's is left out.
-    assert c["filter_us_max"] == 4000.0
+    assert (c["filter_us_max"], c["core_us_max"]) == (4000.0, 3500.0)
     none = cells[1]
     assert none["shielded_steps"] == 0 and math.isnan(none["infeasible_rate"])
     assert math.isnan(none["h_min"]) and math.isnan(none["filter_us_p50"])

@@ -30,8 +30,10 @@ whose command was a verified two-leg escape, ``info["shield_backup"]`` ``dogleg`
 ``status_<name>`` (steps per
 ``shield_status``), ``filter_us_p50`` / ``filter_us_p99`` / ``filter_us_max`` (the shield's
 wall-clock statistics of the episode, seen from Python: the median, the 99th percentile and the
-slowest step), ``error`` (empty, or the exception of a failed episode) and ``replay`` (the
-command that reruns the episode). Everything but the three timing fields is deterministic: any
+slowest step, which may include a pause of the interpreter's) and ``core_us_max`` (the slowest
+core step, timed inside the binding), ``error`` (empty, or the exception of a failed episode)
+and ``replay`` (the command that reruns the episode). Everything but the four timing fields is
+deterministic: any
 ``--workers`` gives the same records.
 
 **Cell** (``cells.csv``, one row per tier × variant × planner): ``episodes``, ``failed``,
@@ -45,8 +47,8 @@ step; NaN when a merged run predates the field), ``dogleg_steps`` (NaN likewise)
 ``status_<name>`` totals,
 ``min_distance`` (smallest of all episodes) and ``min_distance_median``, ``h_min`` and
 ``h_min_median``, ``filter_us_p50`` / ``filter_us_p99`` (medians of the episodes' values) and
-``filter_us_max`` (the slowest step of any episode that recorded it: the rare steps where no
-escape verifies search the most; runs from before the field have none).
+``filter_us_max`` and ``core_us_max`` (the slowest step of any episode that recorded it: the
+rare steps where no escape verifies search the most; runs from before the fields have none).
 
 **Paired** (``paired.csv``, one row per tier × planner × variant other than the first one
 listed, the reference): the same scenarios' success and collision compared pair by pair
@@ -152,7 +154,7 @@ DEFAULT_VARIANTS = ("none", "rdcbf:feasibility=none", "rdcbf")
 STATUS_NAMES: tuple[str, ...] = SHIELD_STATUSES
 WORST_EPISODES = 10
 #: Fields whose values are wall-clock measurements (not reproducible across runs).
-TIMING_FIELDS = ("filter_us_p50", "filter_us_p99", "filter_us_max")
+TIMING_FIELDS = ("filter_us_p50", "filter_us_p99", "filter_us_max", "core_us_max")
 EPISODE_FIELDS: tuple[str, ...] = (
     "tier",
     "family",
@@ -499,6 +501,7 @@ def run_scenario(
     record["filter_us_p50"] = float(stats.get("filter_us_p50", math.nan))
     record["filter_us_p99"] = float(stats.get("filter_us_p99", math.nan))
     record["filter_us_max"] = float(stats.get("filter_us_max", math.nan))
+    record["core_us_max"] = float(stats.get("core_us_max", math.nan))
     return record, env.steps if keep_steps else []
 
 
@@ -701,6 +704,7 @@ def cell(
         filter_us_p50=_median(records, "filter_us_p50"),
         filter_us_p99=_median(records, "filter_us_p99"),
         filter_us_max=_max(records, "filter_us_max"),
+        core_us_max=_max(records, "core_us_max"),
     )
     return row
 
@@ -984,6 +988,7 @@ TABLE: tuple[tuple[str, Callable[[Mapping[str, Any]], str]], ...] = (
             f" / {format_value(c.get('filter_us_max', math.nan), '.0f')}"
         ),
     ),
+    ("core max [µs]", lambda c: format_value(c.get("core_us_max", math.nan), ".0f")),
     ("failed", lambda c: format_value(c["failed"], "d")),
 )
 
@@ -1018,9 +1023,10 @@ NOTES = """\
   barrier value, the same way (`inf`: no obstacle ever activated a constraint).
 * **filter p50 / p99 / max**: medians over the episodes of the shield's per-episode wall-clock
   percentiles (seen from Python), and the slowest single step of any episode: the rare steps
-  where no escape verifies run the widest searches. Wall-clock times depend on the machine
-  and its load. `-`: does not apply (no shield), no episodes, or not recorded (a merged run
-  from before the column existed).
+  where no escape verifies run the widest searches. **core max**: the same slowest step timed
+  inside the binding (the Rust filter alone, without the interpreter's pauses). Wall-clock
+  times depend on the machine and its load. `-`: does not apply (no shield), no episodes, or
+  not recorded (a merged run from before the column existed).
 """
 
 
