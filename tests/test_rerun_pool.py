@@ -137,6 +137,14 @@ def test_touched_names_the_steps_the_change_is_confined_to(tmp_path, capsys):
             ]
         )
     assert "hard 0 has no 'dogleg_steps'" in capsys.readouterr().err
+    # A failed episode (no counts: the generator drew no scene) is rerun, not refused.
+    failed = {"tier": "hard", "seed": 2, "variant": "rdcbf", "error": "RuntimeError: no scene"}
+    with_failed = write_run(tmp_path / "failed", [record(s, "rdcbf") for s in range(2)] + [failed])
+    rp.main(["seeds", f"{with_failed}:rdcbf", "--tier", "hard", "--out", str(out)])
+    assert out.read_text("utf-8").split() == ["--seeds", "2"]
+    again = write_run(tmp_path / "again", [{**failed, "variant": new}])
+    (row,) = rp.main(["compare", f"{with_failed}:rdcbf", "--rerun", str(again)])
+    assert row["collided"] == (0, 0) and row["success"] == (2, 2) and row["missing"] == 0
     with pytest.raises(SystemExit):
         rp.main(
             ["seeds", f"{old}:rdcbf", "--tier", "hard", "--out", str(out), "--touched", "steps"]

@@ -83,7 +83,11 @@ def _check_touched(touched: str) -> None:
 
 
 def _touched(record: Mapping[str, Any], touched: str) -> bool:
-    """Whether the baseline's ``record`` has a step of the kind ``touched`` counts."""
+    """Whether the baseline's ``record`` has a step of the kind ``touched`` counts. A failed
+    episode (``error`` set: the generator drew no scene, say) counts nothing and says nothing
+    about its steps, so it is always rerun."""
+    if record.get("error"):
+        return True
     value = record.get(touched)
     if value is None or (isinstance(value, float) and math.isnan(value)):
         raise ValueError(
@@ -137,8 +141,9 @@ def compare(
                 if f in old[s] and f in mine[s]
             )
         ]
-        only_old = [s for s in seeds if old[s]["collided"] and not new[s]["collided"]]
-        only_new = [s for s in seeds if new[s]["collided"] and not old[s]["collided"]]
+        # A failed episode (no outcome) counts as neither collided nor a success.
+        only_old = [s for s in seeds if old[s].get("collided") and not new[s].get("collided")]
+        only_new = [s for s in seeds if new[s].get("collided") and not old[s].get("collided")]
         rows.append(
             {
                 "tier": tier,
@@ -166,7 +171,7 @@ def _same(a: Any, b: Any) -> bool:
 
 
 def _count(records: Mapping[int, Mapping[str, Any]], field: str) -> int:
-    return sum(bool(r[field]) for r in records.values())
+    return sum(bool(r.get(field)) for r in records.values())
 
 
 def format_rows(rows: Sequence[Mapping[str, Any]]) -> str:
