@@ -33,8 +33,7 @@ wall-clock statistics of the episode, seen from Python: the median, the 99th per
 slowest step, which may include a pause of the interpreter's) and ``core_us_max`` (the slowest
 core step, timed inside the binding), ``error`` (empty, or the exception of a failed episode)
 and ``replay`` (the command that reruns the episode). Everything but the four timing fields is
-deterministic: any
-``--workers`` gives the same records.
+deterministic: any ``--workers`` gives the same records.
 
 **Cell** (``cells.csv``, one row per tier × variant × planner): ``episodes``, ``failed``,
 ``collided`` with ``collided_rate`` and its Wilson 95 % interval ``collided_lo`` /
