@@ -497,10 +497,9 @@ def run_scenario(
     )
     for name in (*STATUS_NAMES, *sorted(set(result.status) - set(STATUS_NAMES))):
         record[f"status_{name}"] = int(result.status.get(name, 0))
-    record["filter_us_p50"] = float(stats.get("filter_us_p50", math.nan))
-    record["filter_us_p99"] = float(stats.get("filter_us_p99", math.nan))
-    record["filter_us_max"] = float(stats.get("filter_us_max", math.nan))
-    record["core_us_max"] = float(stats.get("core_us_max", math.nan))
+    # The timing fields are the shield statistics' keys of the same names.
+    for key in TIMING_FIELDS:
+        record[key] = float(stats.get(key, math.nan))
     return record, env.steps if keep_steps else []
 
 
@@ -984,10 +983,10 @@ TABLE: tuple[tuple[str, Callable[[Mapping[str, Any]], str]], ...] = (
         "filter p50 / p99 / max [µs]",
         lambda c: (
             f"{format_value(c['filter_us_p50'], '.0f')} / {format_value(c['filter_us_p99'], '.0f')}"
-            f" / {format_value(c.get('filter_us_max', math.nan), '.0f')}"
+            f" / {format_value(c['filter_us_max'], '.0f')}"
         ),
     ),
-    ("core max [µs]", lambda c: format_value(c.get("core_us_max", math.nan), ".0f")),
+    ("core max [µs]", lambda c: format_value(c["core_us_max"], ".0f")),
     ("failed", lambda c: format_value(c["failed"], "d")),
 )
 
