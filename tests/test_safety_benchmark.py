@@ -677,6 +677,16 @@ def test_merge_replaces_a_rerun_variant_and_keeps_the_others(standin, tmp_path):
         sb.main(["--merge", str(both)])  # no --out
     with pytest.raises(SystemExit):
         sb.main(["--merge", str(tmp_path / "nowhere"), "--out", str(merged)])
+    # A run of another tier joins the report with a section of its own.
+    hard, mixed = tmp_path / "hard", tmp_path / "mixed"
+    sb.main(
+        [*TINY, "--tiers", "hard", "--max-steps", "3", "--variants", "rdcbf", "--out", str(hard)]
+    )
+    sb.merge_runs([again, hard], mixed)
+    report = (mixed / "report.md").read_text(encoding="utf-8")
+    assert "## Tier `easy`" in report and "## Tier `hard`" in report
+    meta = json.loads((mixed / "results.json").read_text(encoding="utf-8"))["meta"]
+    assert meta["tiers"] == ["easy", "hard"]
     faster = tmp_path / "faster"
     sb.main([*argv, "--variants", "rdcbf", "--obstacle-speed", "1.5", "--out", str(faster)])
     with pytest.raises(ValueError, match="obstacle-speed"):

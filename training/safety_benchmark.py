@@ -1190,7 +1190,7 @@ def merge_runs(folders: Sequence[str | Path], out: str | Path) -> Path:
     if len(speeds) > 1:
         raise ValueError(f"--merge: the runs have different --obstacle-speed: {sorted(speeds)}")
     first = metas[0]
-    keep = ("tiers", "scenarios", "seeds", "families", "generator", "obstacle_speed")
+    keep = ("scenarios", "seeds", "families", "generator", "obstacle_speed")
     meta: dict[str, Any] = {k: first.get(k) for k in keep if k in first}
     # episodes.jsonl is in the order episodes finished (workers race), so put the merged
     # records back in the order build_tasks makes them: tier, seed, family, variant, planner
@@ -1222,6 +1222,9 @@ def merge_runs(folders: Sequence[str | Path], out: str | Path) -> Path:
     meta |= {
         "command": ["python", "-m", MODULE, "--merge", *map(str, folders), "--out", str(out)],
         "merged_from": [shlex.join(m.get("command") or [MODULE]) for m in metas],
+        # Like the variants and planners, the tiers are those of the merged records (the first
+        # run's alone would leave another run's tiers out of the report).
+        "tiers": list(dict.fromkeys(r["tier"] for r in records)),
         "variants": list(dict.fromkeys(r["variant"] for r in records)),
         "planners": list(dict.fromkeys(r["planner"] for r in records)),
         "machine": first.get("machine") or {},
